@@ -1,0 +1,8 @@
+//! Explorer: the authoritative simulation of UCAV target search in cognitive electronic
+//! warfare (the game Explorer on the vCEW framework), and the server that owns its episodes.
+//!
+//! - [`sim`]: the model of `SPEC.md`, free of any networking.
+//! - [`cli`]: the `explorer-server` command line.
+
+pub mod cli;
+pub mod sim;

@@ -1,0 +1,113 @@
+//! Radar detection (Sec. III-C, Eq. 9–10): radar cross section, detection range and
+//! line-of-sight hiding by the Earth's sphere.
+
+use std::f64::consts::FRAC_PI_2;
+
+use super::entity::Signature;
+use super::geometry::{angle_between, segment_hits_earth, Vec3};
+
+/// Eq. 9 (corrected, SPEC.md Sec. 4): the RCS seen along the line of sight `los` (from the
+/// target to the observer) of a target moving along `heading`.
+/// ξ = ξ_min + (1 − ξ_min)·(2θ/π) for θ ≤ π/2, 1 in the tail hemisphere.
+pub fn radar_cross_section(signature: &Signature, heading: &Vec3, los: &Vec3) -> f64 {
+    match *signature {
+        Signature::Isotropic => 1.0,
+        Signature::Stealth { xi_min } => {
+            let theta = angle_between(heading, los);
+            if theta <= FRAC_PI_2 {
+                xi_min + (1.0 - xi_min) * (theta / FRAC_PI_2)
+            } else {
+                1.0
+            }
+        }
+    }
+}
+
+/// Sec. III-C-1: a radar of maximum range ρ_max sees an RCS ξ out to ρ_max·ξ^¼, km.
+pub fn detection_range(rho_max: f64, rcs: f64) -> f64 {
+    rho_max * rcs.sqrt().sqrt()
+}
+
+/// Eq. 10: a radar at `observer` sees a target at `target` with RCS `rcs` iff the distance
+/// is below ρ_max ξ^¼ and the segment between them stays outside the Earth's sphere.
+pub fn detects(observer: &Vec3, target: &Vec3, rho_max: f64, rcs: f64) -> bool {
+    let distance = (target - observer).norm();
+    distance < detection_range(rho_max, rcs) && !segment_hits_earth(observer, target)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::geometry::MapPoint;
+
+    const STEALTH: Signature = Signature::Stealth { xi_min: 0.004 };
+
+    #[test]
+    fn eq9_rcs_nose_on_beam_and_tail() {
+        let heading = Vec3::new(1.0, 0.0, 0.0);
+        assert_eq!(
+            radar_cross_section(&STEALTH, &heading, &Vec3::new(5.0, 0.0, 0.0)),
+            0.004
+        );
+        // θ = 90°: ξ_min + (1 − ξ_min) = 1.
+        let beam = radar_cross_section(&STEALTH, &heading, &Vec3::new(0.0, 2.0, 0.0));
+        assert!((beam - 1.0).abs() < 1e-15);
+        // θ = 45°: 0.004 + 0.996 / 2 = 0.502.
+        let half = radar_cross_section(&STEALTH, &heading, &Vec3::new(1.0, 1.0, 0.0));
+        assert!((half - 0.502).abs() < 1e-15);
+        // Tail hemisphere.
+        assert_eq!(
+            radar_cross_section(&STEALTH, &heading, &Vec3::new(-1.0, 0.1, 0.0)),
+            1.0
+        );
+        assert_eq!(
+            radar_cross_section(&Signature::Isotropic, &heading, &heading),
+            1.0
+        );
+    }
+
+    #[test]
+    fn detection_range_by_hand() {
+        // 3 · 0.0016^(1/4) = 3 · 0.2 = 0.6 km; RCS 1 → 3 km.
+        assert!((detection_range(3.0, 0.0016) - 0.6).abs() < 1e-15);
+        assert_eq!(detection_range(3.0, 1.0), 3.0);
+    }
+
+    #[test]
+    fn eq10_range_and_line_of_sight() {
+        let a = MapPoint {
+            x: 0.0,
+            y: 0.0,
+            h: 4.0,
+        }
+        .to_world();
+        let near = MapPoint {
+            x: 2.9,
+            y: 0.0,
+            h: 4.0,
+        }
+        .to_world();
+        let far = MapPoint {
+            x: 3.1,
+            y: 0.0,
+            h: 4.0,
+        }
+        .to_world();
+        assert!(detects(&a, &near, 3.0, 1.0));
+        assert!(!detects(&a, &far, 3.0, 1.0));
+        // A huge radar still cannot see through the Earth.
+        let hidden = MapPoint {
+            x: 300.0,
+            y: 0.0,
+            h: 1.0,
+        }
+        .to_world();
+        let low = MapPoint {
+            x: -300.0,
+            y: 0.0,
+            h: 1.0,
+        }
+        .to_world();
+        assert!(!detects(&low, &hidden, 1e6, 1.0));
+    }
+}
