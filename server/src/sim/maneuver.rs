@@ -316,11 +316,9 @@ mod tests {
         close(m.y, 1.0, 1e-12);
         close(m.h, 8.0, 1e-9);
         // x component gone, then the radial component removed.
-        assert_eq!(v2.dot(&p.normalize()).abs() < 1e-15, true);
-        assert!(
-            v2.x.abs() < 1e-5,
-            "x removed (up to the tiny tilt of the vertical)"
-        );
+        assert!(v2.dot(&p.normalize()).abs() < 1e-15);
+        // x removed, then the radial removal brings back −0.15 · sin(tilt), tilt ≈ 7.5/6379.5.
+        assert!((v2.x + 0.15 * 7.5 / 6379.5).abs() < 1e-5, "{}", v2.x);
         // Inside the region nothing changes.
         let inside = MapPoint {
             x: 0.0,
