@@ -13,7 +13,7 @@ use super::maneuver::{action_direction, maneuver};
 use super::observation::{Observation, TrackObservation, Truth};
 use super::params::{CollisionSampling, Params, RuleSet};
 use super::pdps::{measure, update_track, PdpsParams};
-use super::radar::{detects, radar_cross_section};
+use super::radar::sees;
 use super::reward::{reward, RewardTerms};
 use super::seed::{rng_from_seed, EpisodeRng};
 use super::SimError;
@@ -110,7 +110,9 @@ pub struct Episode {
     observation: Observation,
     collided: bool,
     reward_terms: RewardTerms,
-    behaviour_angle: f64,
+    /// The last action's direction d and the true line of sight when it was chosen; the
+    /// behaviour angle is derived from them only when asked for.
+    last_decision: Option<(Vec3, Vec3)>,
 }
 
 /// Magic bytes and format version at the head of a snapshot.
@@ -141,7 +143,7 @@ impl Episode {
             observation: placeholder,
             collided: false,
             reward_terms: RewardTerms::default(),
-            behaviour_angle: f64::NAN,
+            last_decision: None,
         };
         episode.reset(Some(seed));
         Ok(episode)
@@ -159,7 +161,23 @@ impl Episode {
         self.outcome = None;
         self.collided = false;
         self.reward_terms = RewardTerms::default();
-        self.behaviour_angle = f64::NAN;
+        self.last_decision = None;
+        self.sense();
+        self.observation
+    }
+
+    /// Like [`Episode::reset`] without reseeding, but from a chosen initial state instead of
+    /// a random one: the UCAV with `attacker` kinematics and the station at
+    /// `defender_position`. Scenarios (and tests of particular encounters) start this way.
+    pub fn reset_to(&mut self, attacker: Kinematics, defender_position: Vec3) -> Observation {
+        self.reset(None);
+        self.entities[ATTACKER].kinematics = attacker;
+        self.entities[DEFENDER].kinematics.position = defender_position;
+        for e in &mut self.entities {
+            if let Some(r) = e.radar.as_mut() {
+                *r = Radar::new(r.rho_max, r.target);
+            }
+        }
         self.sense();
         self.observation
     }
@@ -213,7 +231,9 @@ impl Episode {
             displacement: MapPoint::from_world(u).displacement_to(MapPoint::from_world(s)),
             line_of_sight: [los.x, los.y, los.z],
             distance: los.norm(),
-            behaviour_angle: self.behaviour_angle,
+            behaviour_angle: self
+                .last_decision
+                .map_or(f64::NAN, |(d, los)| angle_between(&d, &los) / PI),
         }
     }
 
@@ -247,7 +267,7 @@ impl Episode {
         let d = action_direction(action);
         let start = self.entities[ATTACKER].kinematics.position;
         let station = self.entities[DEFENDER].kinematics.position;
-        self.behaviour_angle = angle_between(&d, &(station - start)) / PI;
+        self.last_decision = Some((d, station - start));
 
         self.fly(&d);
         self.collided = self.collides(&start);
@@ -349,14 +369,13 @@ impl Episode {
             return;
         };
         let target = &self.entities[radar.target];
-        let p_obs = self.entities[observer].kinematics.position;
-        let p_tgt = target.kinematics.position;
-        let rcs = radar_cross_section(
+        let detected = sees(
+            &self.entities[observer].kinematics.position,
+            &target.kinematics.position,
             &target.signature,
             &target.kinematics.direction(),
-            &(p_obs - p_tgt),
+            radar.rho_max,
         );
-        let detected = detects(&p_obs, &p_tgt, radar.rho_max, rcs);
         let pdps = PdpsParams::from(&self.params);
         let radar = self.entities[observer]
             .radar

@@ -15,24 +15,39 @@ pub struct AirborneFrame {
     pub y: Vec3,
     /// Z_c = (−cos ψ sin θ, −sin ψ sin θ, cos θ).
     pub z: Vec3,
-    /// Flight-path elevation θ = asin(v̂_z), rad.
-    pub theta: f64,
+    /// sin θ of the flight-path elevation θ = asin(v̂_z).
+    pub sin_theta: f64,
+    /// cos θ.
+    pub cos_theta: f64,
 }
 
 impl AirborneFrame {
     /// Eq. 2–3: the frame of unit direction of motion `nose`, with θ = asin(v̂_z) and
-    /// ψ = atan2(v̂_y, v̂_x).
+    /// ψ = atan2(v̂_y, v̂_x). The sines and cosines are read off v̂ directly
+    /// (sin θ = v̂_z, cos θ = |v̂_xy|, cos ψ = v̂_x/|v̂_xy|, sin ψ = v̂_y/|v̂_xy|), which is the same
+    /// frame without the cost of asin, atan2 and two sin_cos.
     pub fn from_direction(nose: &Vec3) -> AirborneFrame {
-        let theta = nose.z.clamp(-1.0, 1.0).asin();
-        let psi = nose.y.atan2(nose.x);
-        let (st, ct) = theta.sin_cos();
-        let (sp, cp) = psi.sin_cos();
+        let st = nose.z.clamp(-1.0, 1.0);
+        let horizontal = nose.x.hypot(nose.y);
+        let ct = horizontal.min(1.0);
+        // Straight up or down the heading is undefined: ψ = atan2(0, 0) = 0.
+        let (sp, cp) = if horizontal > 0.0 {
+            (nose.y / horizontal, nose.x / horizontal)
+        } else {
+            (0.0, 1.0)
+        };
         AirborneFrame {
             x: Vec3::new(sp, -cp, 0.0),
             y: Vec3::new(ct * cp, ct * sp, st),
             z: Vec3::new(-cp * st, -sp * st, ct),
-            theta,
+            sin_theta: st,
+            cos_theta: ct,
         }
+    }
+
+    /// Flight-path elevation θ = asin(v̂_z), rad.
+    pub fn theta(&self) -> f64 {
+        self.sin_theta.asin()
     }
 
     /// Components of `v` along (X_c, Y_c, Z_c).
@@ -45,8 +60,8 @@ impl AirborneFrame {
     pub fn overload_box(&self, p: &Params) -> Vec3 {
         Vec3::new(
             p.g * (p.n_f * p.n_f - 1.0).sqrt(),
-            p.g * (p.n_q - self.theta.sin()),
-            p.g * (p.n_f - self.theta.cos()),
+            p.g * (p.n_q - self.sin_theta),
+            p.g * (p.n_f - self.cos_theta),
         )
     }
 }

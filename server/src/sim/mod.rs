@@ -34,11 +34,13 @@ pub use metrics::{
 };
 pub use observation::{Observation, TrackObservation, Truth, OBSERVATION_LEN};
 pub use params::{
-    CollisionSampling, Cylinder, Level, Params, RuleSet, CODE_STATION_BODY, CODE_UCAV_BODY,
+    CollisionSampling, Cylinder, Level, Params, RuleSet, CODE_STATION_BODY, CODE_UCAV_BODY, TAU_MAX,
     TABLE1_BODY,
 };
 pub use pdps::{measure, unit_vector, update_track, Measurement, PdpsParams, Track};
-pub use radar::{detection_range, detects, radar_cross_section};
+pub use radar::{detection_range, detects, radar_cross_section, sees};
 pub use reward::{boundary_penalty, reward, tracking_reward, RewardTerms, SACRIFICE_REWARD};
-pub use rollout::{episode_seed, play_baseline, play_episode, policy_seed};
+pub use rollout::{
+    episode_seed, play_baseline, play_baseline_with, play_episode, play_episode_with, policy_seed,
+};
 pub use seed::{derive_seed, rng_from_seed, splitmix64, EpisodeRng};

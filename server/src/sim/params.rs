@@ -134,7 +134,8 @@ pub struct Cylinder {
 pub struct Params {
     /// Rule set the collision defaults came from (reported in every info). Default `paper`.
     pub rules: RuleSet,
-    /// Operating (sampling) cycle τ, s. Default 1.0 (D0). Must exceed the Appendix A bound.
+    /// Operating (sampling) cycle τ, s. Default 1.0 (D0). Must exceed the Appendix A bound
+    /// and be at most 2 s.
     pub tau: f64,
     /// Step limit of an episode (truncation), steps. Default 400 (D0).
     pub step_limit: u32,
@@ -190,6 +191,10 @@ impl Default for Params {
         Params::for_level(Level::D0, RuleSet::Paper)
     }
 }
+
+/// The longest operating cycle accepted, s. Beyond about 2.5 s the speed bound of Eq. 8
+/// replans a deceleration larger than the overload box of Eq. 4.
+pub const TAU_MAX: f64 = 2.0;
 
 /// Table 1's bodies (the `physical` rule set).
 pub const TABLE1_BODY: Cylinder = Cylinder {
@@ -289,7 +294,9 @@ impl Params {
                 })
             }
         }
-        positive("tau", self.tau)?;
+        // Above ~2.5 s the replanned acceleration of Eq. 8 needs more braking along the nose
+        // than the overload box allows (measured); 2 s keeps a margin.
+        range("tau", self.tau, 0.0, TAU_MAX, "(Appendix A bound, 2] s")?;
         if self.step_limit == 0 {
             return Err(SimError::InvalidParameter {
                 field: "step_limit",
