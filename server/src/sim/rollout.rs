@@ -26,22 +26,7 @@ pub fn play_episode(
     episode_seed: u64,
     policy: &mut dyn Policy,
 ) -> Result<EpisodeSummary, SimError> {
-    let mut params = params.clone();
-    params.privileged_info = true;
-    let mut episode = Episode::new(params, episode_seed)?;
-    let mut recorder = EpisodeRecorder::new(episode.params().step_limit, episode.info().detected);
-    let wants_truth = policy.needs_truth();
-    let mut observation = episode.observation();
-    loop {
-        let truth = wants_truth.then(|| episode.truth());
-        let action = policy.act(&observation, truth.as_ref());
-        let result = episode.step(action)?;
-        recorder.record(&result);
-        observation = result.observation;
-        if let Some(outcome) = result.info.outcome {
-            return Ok(recorder.finish(outcome));
-        }
-    }
+    play_episode_with(params, episode_seed, policy, |_| {})
 }
 
 /// Episode `index` of a run of baseline `kind` with base seed `seed`.
@@ -51,8 +36,7 @@ pub fn play_baseline(
     seed: u64,
     index: u64,
 ) -> Result<EpisodeSummary, SimError> {
-    let mut policy = kind.build(policy_seed(seed, index));
-    play_episode(params, episode_seed(seed, index), policy.as_mut())
+    play_baseline_with(params, kind, seed, index, |_| {})
 }
 
 /// [`play_episode`] with `on_state` called on the episode after the reset and after every
@@ -93,10 +77,5 @@ pub fn play_baseline_with(
     on_state: impl FnMut(&Episode),
 ) -> Result<EpisodeSummary, SimError> {
     let mut policy = kind.build(policy_seed(seed, index));
-    play_episode_with(
-        params,
-        episode_seed(seed, index),
-        policy.as_mut(),
-        on_state,
-    )
+    play_episode_with(params, episode_seed(seed, index), policy.as_mut(), on_state)
 }
