@@ -45,13 +45,21 @@ fn main() {
     // `cargo bench` passes `--bench`; `cargo test --benches` passes nothing: run briefly then.
     let quick = !std::env::args().any(|a| a == "--bench");
     let budget = Duration::from_millis(if quick { 50 } else { 3000 });
-    println!("explorer sim bench (single thread{})", if quick { ", quick" } else { "" });
+    println!(
+        "explorer sim bench (single thread{})",
+        if quick { ", quick" } else { "" }
+    );
     for rules in RuleSet::ALL {
         for level in [Level::D0, Level::D3] {
             let (rate, steps) = steps_per_second(level, rules, budget);
-            println!("step  {level} {rules:<8} random policy: {rate:>12.0} env-steps/s ({steps} steps)");
+            println!(
+                "step  {level} {rules:<8} random policy: {rate:>12.0} env-steps/s ({steps} steps)"
+            );
         }
     }
     let n = if quick { 10_000 } else { 1_000_000 };
-    println!("reset D0 paper: {:>10.1} ns per reset ({n} resets)", reset_ns(n));
+    println!(
+        "reset D0 paper: {:>10.1} ns per reset ({n} resets)",
+        reset_ns(n)
+    );
 }

@@ -5,7 +5,12 @@ use explorer_server::sim::policy::PolicyKind;
 use explorer_server::sim::{Episode, Level, Params, RuleSet, StepResult};
 
 fn bits(r: &StepResult) -> Vec<u64> {
-    let mut v: Vec<u64> = r.observation.to_vector().iter().map(|x| x.to_bits()).collect();
+    let mut v: Vec<u64> = r
+        .observation
+        .to_vector()
+        .iter()
+        .map(|x| x.to_bits())
+        .collect();
     v.push(r.reward.to_bits());
     if let Some(t) = r.observation.track {
         v.push(t.zeta.to_bits());
@@ -57,7 +62,10 @@ fn reset_with_a_seed_reseeds_and_without_continues() {
 
 #[test]
 fn snapshot_restore_step_equals_the_straight_run() {
-    let p = Params { privileged_info: true, ..Params::for_level(Level::D3, RuleSet::Physical) };
+    let p = Params {
+        privileged_info: true,
+        ..Params::for_level(Level::D3, RuleSet::Physical)
+    };
     let mut straight = Episode::new(p, 11).unwrap();
     let mut policy = PolicyKind::Random.build(3);
     let mut o = straight.observation();

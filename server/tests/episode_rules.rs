@@ -2,7 +2,7 @@
 //! 7 and 9, on hand-placed encounters.
 
 use explorer_server::sim::{
-    CollisionSampling, Episode, Kinematics, MapPoint, Outcome, Params, RuleSet, SimError, Level,
+    CollisionSampling, Episode, Kinematics, Level, MapPoint, Outcome, Params, RuleSet, SimError,
     Vec3, ATTACKER, DEFENDER, EARTH_RADIUS,
 };
 
@@ -25,7 +25,12 @@ fn spawn_ranges_and_initial_speed() {
         for ent in e.entities() {
             let m = MapPoint::from_world(&ent.kinematics.position);
             assert!(m.x.abs() <= 7.2 && m.y.abs() <= 7.2, "{m:?}");
-            assert!((2.125..=5.875).contains(&m.h) || (m.h - 2.125).abs() < 1e-9 || (m.h - 5.875).abs() < 1e-9, "{m:?}");
+            assert!(
+                (2.125..=5.875).contains(&m.h)
+                    || (m.h - 2.125).abs() < 1e-9
+                    || (m.h - 5.875).abs() < 1e-9,
+                "{m:?}"
+            );
         }
         let u = e.attacker().kinematics.velocity.norm();
         assert!((u - 0.3).abs() < 1e-12);
@@ -58,9 +63,17 @@ fn head_on_collision_ends_destroyed_with_the_sacrifice_reward() {
     assert!(r.terminated && !r.truncated);
     assert!(r.info.collided);
     assert_eq!(r.info.reward_terms.sacrifice, 100.0);
-    assert!((r.reward - (100.0 + r.info.reward_terms.tracking + r.info.reward_terms.boundary)).abs() < 1e-12);
+    assert!(
+        (r.reward - (100.0 + r.info.reward_terms.tracking + r.info.reward_terms.boundary)).abs()
+            < 1e-12
+    );
     // Stepping an ended episode is an error until reset.
-    assert_eq!(e.step(EAST), Err(SimError::EpisodeEnded { outcome: Outcome::Destroyed }));
+    assert_eq!(
+        e.step(EAST),
+        Err(SimError::EpisodeEnded {
+            outcome: Outcome::Destroyed
+        })
+    );
     e.reset(None);
     assert!(e.step(EAST).is_ok());
 }
@@ -70,7 +83,10 @@ fn swept_sampling_catches_a_fly_through_that_discrete_misses() {
     // Table 1 bodies (threshold 0.12 km side on). The UCAV starts 0.15 km west of the station
     // at 0.3 km/s and, after one 1 s cycle, is ~0.15 km east of it: discrete sampling sees
     // two misses, the swept segment passes through the station.
-    for (sampling, want) in [(CollisionSampling::Discrete, None), (CollisionSampling::Swept, Some(Outcome::Destroyed))] {
+    for (sampling, want) in [
+        (CollisionSampling::Discrete, None),
+        (CollisionSampling::Swept, Some(Outcome::Destroyed)),
+    ] {
         let mut p = Params::for_level(Level::D0, RuleSet::Physical);
         p.collision_sampling = sampling;
         let mut e = Episode::new(p, 1).unwrap();
@@ -85,8 +101,10 @@ fn swept_sampling_catches_a_fly_through_that_discrete_misses() {
 
 #[test]
 fn timeout_is_truncation_at_the_step_limit() {
-    let mut p = Params::default();
-    p.step_limit = 5;
+    let p = Params {
+        step_limit: 5,
+        ..Params::default()
+    };
     let mut e = Episode::new(p, 1).unwrap();
     // Far apart, flying away: no collision.
     e.reset_to(east(0.3, at(0.0, 0.0, 4.0)), at(-7.0, -7.0, 3.0));
@@ -101,8 +119,10 @@ fn timeout_is_truncation_at_the_step_limit() {
 
 #[test]
 fn located_after_n_detection_steps_when_enabled() {
-    let mut p = Params::default();
-    p.located_after = 3;
+    let p = Params {
+        located_after: 3,
+        ..Params::default()
+    };
     let mut e = Episode::new(p, 1).unwrap();
     // Hover near the station without hitting it: 2 km north, flying east slowly along y = 2.
     e.reset_to(east(0.05, at(-0.5, 2.0, 4.0)), at(0.0, 0.0, 4.0));
@@ -110,7 +130,10 @@ fn located_after_n_detection_steps_when_enabled() {
     let r = e.step(EAST).unwrap();
     assert_eq!((r.info.detection_steps, r.info.outcome), (2, None));
     let r = e.step(EAST).unwrap();
-    assert_eq!((r.info.detection_steps, r.info.outcome), (3, Some(Outcome::Located)));
+    assert_eq!(
+        (r.info.detection_steps, r.info.outcome),
+        (3, Some(Outcome::Located))
+    );
     assert!(r.terminated);
 }
 
@@ -131,7 +154,10 @@ fn located_rule_is_off_by_default() {
 fn privileged_truth_only_when_enabled() {
     let mut e = Episode::new(Params::default(), 9).unwrap();
     assert!(e.step(EAST).unwrap().info.truth.is_none());
-    let p = Params { privileged_info: true, ..Params::default() };
+    let p = Params {
+        privileged_info: true,
+        ..Params::default()
+    };
     let mut e = Episode::new(p, 9).unwrap();
     e.reset_to(east(0.3, at(0.0, 0.0, 4.0)), at(0.0, 5.0, 4.0));
     let t = e.step(EAST).unwrap().info.truth.unwrap();
@@ -140,7 +166,14 @@ fn privileged_truth_only_when_enabled() {
     let u = MapPoint::from_world(&e.entities()[ATTACKER].kinematics.position);
     let s = MapPoint::from_world(&e.entities()[DEFENDER].kinematics.position);
     assert!((t.displacement[0] - (s.x - u.x)).abs() < 1e-12);
-    assert!((t.distance - (e.entities()[DEFENDER].kinematics.position - e.entities()[ATTACKER].kinematics.position).norm()).abs() < 1e-12);
+    assert!(
+        (t.distance
+            - (e.entities()[DEFENDER].kinematics.position
+                - e.entities()[ATTACKER].kinematics.position)
+                .norm())
+        .abs()
+            < 1e-12
+    );
 }
 
 #[test]
@@ -160,8 +193,14 @@ fn boundary_is_clipped_not_reset() {
     let r = e.step(EAST).unwrap();
     let m = MapPoint::from_world(&e.attacker().kinematics.position);
     assert!((m.x - 7.5).abs() < 1e-9, "clipped to the face: {m:?}");
-    assert!(e.attacker().kinematics.velocity.x.abs() < 1e-12, "outward component removed");
-    assert!((r.info.reward_terms.boundary + 1.0).abs() < 1e-9, "on the face esR = −1");
+    assert!(
+        e.attacker().kinematics.velocity.x.abs() < 1e-12,
+        "outward component removed"
+    );
+    assert!(
+        (r.info.reward_terms.boundary + 1.0).abs() < 1e-9,
+        "on the face esR = −1"
+    );
     assert_eq!(r.info.outcome, None);
     assert!(e.attacker().kinematics.position.norm() > EARTH_RADIUS);
 }

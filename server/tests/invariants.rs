@@ -3,7 +3,7 @@
 //! bounds, no NaN from any finite action, exactly one outcome per ended episode.
 
 use explorer_server::sim::{
-    direction, maneuver, Episode, Level, MapPoint, Params, RuleSet, Vec3, H_MAX, H_MIN, HALF_WIDTH,
+    direction, maneuver, Episode, Level, MapPoint, Params, RuleSet, Vec3, HALF_WIDTH, H_MAX, H_MIN,
 };
 use proptest::prelude::*;
 
@@ -18,7 +18,10 @@ fn rules() -> impl Strategy<Value = RuleSet> {
 }
 
 fn inside(m: &MapPoint) -> bool {
-    m.x.abs() <= HALF_WIDTH + TOL && m.y.abs() <= HALF_WIDTH + TOL && m.h >= H_MIN - TOL && m.h <= H_MAX + TOL
+    m.x.abs() <= HALF_WIDTH + TOL
+        && m.y.abs() <= HALF_WIDTH + TOL
+        && m.h >= H_MIN - TOL
+        && m.h <= H_MAX + TOL
 }
 
 proptest! {
@@ -103,9 +106,20 @@ proptest! {
 fn zero_speed_keeps_the_last_heading() {
     // A UCAV at rest (after clipping, say) accelerates within the frame of its last heading.
     let params = Params::default();
-    let p = MapPoint { x: 0.0, y: 0.0, h: 4.0 }.to_world();
+    let p = MapPoint {
+        x: 0.0,
+        y: 0.0,
+        h: 4.0,
+    }
+    .to_world();
     let heading = Vec3::new(0.0, 1.0, 0.0);
-    let m = maneuver(&p, &Vec3::zeros(), &heading, &Vec3::new(0.0, 1.0, 0.0), &params);
+    let m = maneuver(
+        &p,
+        &Vec3::zeros(),
+        &heading,
+        &Vec3::new(0.0, 1.0, 0.0),
+        &params,
+    );
     // Along the nose the radial bound g (n_q − sin 0) = 0.0784 applies: v' = 0.0784 km/s.
     assert!((m.velocity - Vec3::new(0.0, 0.0784, 0.0)).norm() < 1e-12);
 }

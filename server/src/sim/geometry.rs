@@ -115,7 +115,7 @@ mod tests {
         }
         .to_world();
         assert!((p.z - 40_602_359f64.sqrt()).abs() < 1e-9);
-        assert!((p.z - 6371.998_038_360_2).abs() < 1e-6);
+        assert!((p.z - 6_371.998_038_360_2).abs() < 1e-6);
         let back = MapPoint::from_world(&p);
         assert!((back.h - 1.0).abs() < 1e-9);
         assert_eq!((back.x, back.y), (3.0, 4.0));

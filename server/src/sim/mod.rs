@@ -34,8 +34,8 @@ pub use metrics::{
 };
 pub use observation::{Observation, TrackObservation, Truth, OBSERVATION_LEN};
 pub use params::{
-    CollisionSampling, Cylinder, Level, Params, RuleSet, CODE_STATION_BODY, CODE_UCAV_BODY, TAU_MAX,
-    TABLE1_BODY,
+    CollisionSampling, Cylinder, Level, Params, RuleSet, CODE_STATION_BODY, CODE_UCAV_BODY,
+    TABLE1_BODY, TAU_MAX,
 };
 pub use pdps::{measure, unit_vector, update_track, Measurement, PdpsParams, Track};
 pub use radar::{detection_range, detects, radar_cross_section, sees};

@@ -38,12 +38,23 @@ pub fn detects(observer: &Vec3, target: &Vec3, rho_max: f64, rcs: f64) -> bool {
 /// Eq. 9–10 for a target with `signature` moving along `heading`: the RCS is computed only
 /// when the target is within ρ_max at all (ξ ≤ 1 never sees further), which spares the angle
 /// on most steps of a search.
-pub fn sees(observer: &Vec3, target: &Vec3, signature: &Signature, heading: &Vec3, rho_max: f64) -> bool {
+pub fn sees(
+    observer: &Vec3,
+    target: &Vec3,
+    signature: &Signature,
+    heading: &Vec3,
+    rho_max: f64,
+) -> bool {
     let los = observer - target;
     if los.norm_squared() >= rho_max * rho_max {
         return false;
     }
-    detects(observer, target, rho_max, radar_cross_section(signature, heading, &los))
+    detects(
+        observer,
+        target,
+        rho_max,
+        radar_cross_section(signature, heading, &los),
+    )
 }
 
 #[cfg(test)]
@@ -86,15 +97,35 @@ mod tests {
 
     #[test]
     fn sees_applies_the_rcs_of_the_aspect() {
-        let ucav = MapPoint { x: 0.0, y: 0.0, h: 4.0 }.to_world();
+        let ucav = MapPoint {
+            x: 0.0,
+            y: 0.0,
+            h: 4.0,
+        }
+        .to_world();
         let heading = Vec3::new(1.0, 0.0, 0.0);
         // Nose-on the range is 3 · 0.004^¼ = 3 · 0.251487 = 0.754460 km; from behind it is 3 km.
-        let ahead = MapPoint { x: 0.8, y: 0.0, h: 4.0 }.to_world();
-        let behind = MapPoint { x: -2.9, y: 0.0, h: 4.0 }.to_world();
+        let ahead = MapPoint {
+            x: 0.8,
+            y: 0.0,
+            h: 4.0,
+        }
+        .to_world();
+        let behind = MapPoint {
+            x: -2.9,
+            y: 0.0,
+            h: 4.0,
+        }
+        .to_world();
         assert!((detection_range(3.0, 0.004) - 0.754_460).abs() < 1e-6);
         assert!(!sees(&ahead, &ucav, &STEALTH, &heading, 3.0));
         assert!(sees(&behind, &ucav, &STEALTH, &heading, 3.0));
-        let close_ahead = MapPoint { x: 0.7, y: 0.0, h: 4.0 }.to_world();
+        let close_ahead = MapPoint {
+            x: 0.7,
+            y: 0.0,
+            h: 4.0,
+        }
+        .to_world();
         assert!(sees(&close_ahead, &ucav, &STEALTH, &heading, 3.0));
     }
 
