@@ -227,6 +227,72 @@ mod tests {
         );
     }
 
+    fn step_result(reward: f64, detected: bool, bha: Option<f64>) -> StepResult {
+        use crate::sim::{
+            CollisionSampling, MapPoint, Observation, RewardTerms, RuleSet, StepInfo, Truth,
+        };
+        StepResult {
+            observation: Observation {
+                position: MapPoint {
+                    x: 0.0,
+                    y: 0.0,
+                    h: 4.0,
+                },
+                velocity: [0.3, 0.0, 0.0],
+                track: None,
+                v_max: 0.3,
+            },
+            reward,
+            terminated: false,
+            truncated: false,
+            info: StepInfo {
+                step: 0,
+                outcome: None,
+                detected,
+                detection_steps: 0,
+                collided: false,
+                reward_terms: RewardTerms::default(),
+                rules: RuleSet::Paper,
+                collision_sampling: CollisionSampling::Discrete,
+                truth: bha.map(|b| Truth {
+                    displacement: [0.0; 3],
+                    line_of_sight: [1.0, 0.0, 0.0],
+                    distance: 1.0,
+                    behaviour_angle: b,
+                }),
+            },
+        }
+    }
+
+    #[test]
+    fn eq24_episode_mar_is_the_mean_of_the_last_v_s_rewards() {
+        // D0: v_s = 400 / 40 = 10. Rewards 1..=15: MAR = mean(6..=15) = 10.5.
+        let mut r = EpisodeRecorder::new(400, false);
+        for i in 1..=15 {
+            r.record(&step_result(
+                f64::from(i),
+                i == 7,
+                Some(0.25 * f64::from(i % 2)),
+            ));
+        }
+        let s = r.finish(Outcome::Timeout);
+        assert_eq!(s.mar, 10.5);
+        assert_eq!(s.length, 15);
+        assert_eq!(s.total_reward, 120.0);
+        assert!(s.located, "detected on step 7");
+        // BHA alternates 0.25, 0 from step 1: 8 × 0.25 / 15.
+        assert!((s.bha - 2.0 / 15.0).abs() < 1e-15);
+        // A short episode averages all of its rewards; no truth means no BHA.
+        let mut r = EpisodeRecorder::new(400, false);
+        for x in [2.0, 4.0] {
+            r.record(&step_result(x, false, None));
+        }
+        let s = r.finish(Outcome::Destroyed);
+        assert_eq!(s.mar, 3.0);
+        assert!(s.bha.is_nan());
+        assert!(s.located, "destroyed counts as located for PMC");
+    }
+
     #[test]
     fn wr_pmc_mar_bha_by_hand() {
         let mut a = Aggregate::default();
