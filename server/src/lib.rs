@@ -3,6 +3,8 @@
 //!
 //! - [`sim`]: the model of `SPEC.md`, free of any networking.
 //! - [`cli`]: the `explorer-server` command line.
+//! - [`render`]: frames of the paper's Fig. 1 layout, as PNG and animated GIF.
 
 pub mod cli;
+pub mod render;
 pub mod sim;

@@ -2,6 +2,7 @@
 //! metrics of Sec. 10 and the throughput.
 
 use std::io::IsTerminal;
+use std::path::PathBuf;
 use std::time::Instant;
 
 use clap::Args;
@@ -10,6 +11,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use super::CliError;
+use crate::render::{record_baseline_to_file, GifOptions, RenderError};
 use crate::sim::policy::PolicyKind;
 use crate::sim::{play_baseline, Aggregate, EpisodeSummary, Level, Params, RuleSet};
 
@@ -37,6 +39,13 @@ pub struct BaselineArgs {
     /// Print one JSON object instead of the table.
     #[arg(long)]
     pub json: bool,
+    /// Write an animated GIF of each of the first `--record-episodes` episodes to
+    /// DIR/episode-<i>.gif (replayed after the timed run, so the throughput is unaffected).
+    #[arg(long, value_name = "DIR")]
+    pub record: Option<PathBuf>,
+    /// How many episodes `--record` films, from episode 0 (≥ 1).
+    #[arg(long, default_value_t = 5, requires = "record")]
+    pub record_episodes: u64,
 }
 
 /// Validated settings of `baseline`.
@@ -54,6 +63,17 @@ pub struct BaselineSettings {
     pub seed: u64,
     /// JSON output.
     pub json: bool,
+    /// Where to write GIFs of the first episodes, and how many.
+    pub record: Option<RecordSettings>,
+}
+
+/// Validated `--record` settings of `baseline`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RecordSettings {
+    /// Directory of the GIFs (created if missing).
+    pub dir: PathBuf,
+    /// Episodes 0..episodes are filmed.
+    pub episodes: u64,
 }
 
 impl TryFrom<BaselineArgs> for BaselineSettings {
@@ -79,6 +99,15 @@ impl TryFrom<BaselineArgs> for BaselineSettings {
             params.located_after = n;
         }
         params.validate()?;
+        if a.record_episodes == 0 {
+            return Err(CliError::Flag(
+                "--record-episodes: 0 is out of range: allowed an integer >= 1".into(),
+            ));
+        }
+        let record = a.record.map(|dir| RecordSettings {
+            dir,
+            episodes: a.record_episodes.min(a.episodes),
+        });
         Ok(BaselineSettings {
             policy,
             level,
@@ -86,6 +115,7 @@ impl TryFrom<BaselineArgs> for BaselineSettings {
             episodes: a.episodes,
             seed: a.seed,
             json: a.json,
+            record,
         })
     }
 }
@@ -195,6 +225,47 @@ pub fn run_baseline(s: &BaselineSettings) -> Result<(), CliError> {
     } else {
         print!("{}", format_report(&report));
     }
+    if let Some(record) = &s.record {
+        record_episodes(s, record)?;
+    }
+    Ok(())
+}
+
+/// `--record`: replays episodes 0..K of the run (same seeds, so the same trajectories) and
+/// writes DIR/episode-<i>.gif for each, reporting each file on stderr.
+pub fn record_episodes(s: &BaselineSettings, record: &RecordSettings) -> Result<(), CliError> {
+    let failed = |what: String, e: RenderError| match e {
+        RenderError::Sim(e) => CliError::Sim(e),
+        e => CliError::Flag(format!("--record {}: {what}: {e}", record.dir.display())),
+    };
+    std::fs::create_dir_all(&record.dir)
+        .map_err(|e| failed("cannot create the directory".into(), e.into()))?;
+    let written: Vec<String> = (0..record.episodes)
+        .into_par_iter()
+        .map(|i| {
+            let path = record.dir.join(format!("episode-{i}.gif"));
+            let r = record_baseline_to_file(
+                &s.params,
+                s.policy,
+                s.seed,
+                i,
+                &path,
+                GifOptions::default(),
+            )
+            .map_err(|e| failed(format!("episode {i}"), e))?;
+            Ok(format!(
+                "recorded {}: {} after {} steps, {} frames, {} KiB",
+                path.display(),
+                r.summary.outcome,
+                r.summary.length,
+                r.frames,
+                r.bytes.div_ceil(1024)
+            ))
+        })
+        .collect::<Result<_, CliError>>()?;
+    for line in written {
+        eprintln!("{line}");
+    }
     Ok(())
 }
 
@@ -229,4 +300,61 @@ pub fn format_report(r: &BaselineReport) -> String {
         r.threads,
         r.seconds,
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cli::{Cli, Command};
+    use clap::Parser;
+
+    fn settings(args: &[&str]) -> Result<BaselineSettings, String> {
+        let cli = Cli::try_parse_from(["explorer-server", "baseline"].iter().chain(args))
+            .map_err(|e| e.to_string())?;
+        match cli.command {
+            Command::Baseline(a) => BaselineSettings::try_from(a).map_err(|e| e.to_string()),
+            #[allow(unreachable_patterns)]
+            _ => Err("not baseline".into()),
+        }
+    }
+
+    #[test]
+    fn record_flags_validate() {
+        let s = settings(&["--episodes", "3"]).expect("valid");
+        assert_eq!(s.record, None);
+        let s = settings(&["--episodes", "3", "--record", "out"]).expect("valid");
+        assert_eq!(
+            s.record,
+            Some(RecordSettings {
+                dir: "out".into(),
+                episodes: 3
+            })
+        );
+        let s = settings(&["--record", "out", "--record-episodes", "2"]).expect("valid");
+        assert_eq!(s.record.map(|r| r.episodes), Some(2));
+        let e = settings(&["--record", "out", "--record-episodes", "0"]).expect_err("0");
+        assert!(e.contains("--record-episodes"), "{e}");
+        assert!(settings(&["--record-episodes", "2"]).is_err());
+    }
+
+    #[test]
+    fn record_writes_a_gif_per_episode() {
+        let dir = std::env::temp_dir().join(format!("explorer-record-{}", std::process::id()));
+        let mut s = settings(&["--episodes", "4", "--seed", "9"]).expect("valid");
+        s.params.step_limit = 12;
+        let record = RecordSettings {
+            dir: dir.clone(),
+            episodes: 2,
+        };
+        record_episodes(&s, &record).expect("records");
+        for i in 0..2 {
+            let bytes = std::fs::read(dir.join(format!("episode-{i}.gif"))).expect("written");
+            let decoder = gif::DecodeOptions::new()
+                .read_info(std::io::Cursor::new(bytes))
+                .expect("a GIF");
+            assert_eq!((decoder.width(), decoder.height()), (1050, 600));
+        }
+        assert!(!dir.join("episode-2.gif").exists());
+        std::fs::remove_dir_all(&dir).expect("cleanup");
+    }
 }
