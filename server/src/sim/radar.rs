@@ -64,6 +64,10 @@ mod tests {
 
     const STEALTH: Signature = Signature::Stealth { xi_min: 0.004 };
 
+    fn at(x: f64, y: f64, h: f64) -> Vec3 {
+        MapPoint { x, y, h }.to_world()
+    }
+
     #[test]
     fn eq9_rcs_nose_on_beam_and_tail() {
         let heading = Vec3::new(1.0, 0.0, 0.0);
@@ -97,73 +101,28 @@ mod tests {
 
     #[test]
     fn sees_applies_the_rcs_of_the_aspect() {
-        let ucav = MapPoint {
-            x: 0.0,
-            y: 0.0,
-            h: 4.0,
-        }
-        .to_world();
+        let ucav = at(0.0, 0.0, 4.0);
         let heading = Vec3::new(1.0, 0.0, 0.0);
         // Nose-on the range is 3 · 0.004^¼ = 3 · 0.251487 = 0.754460 km; from behind it is 3 km.
-        let ahead = MapPoint {
-            x: 0.8,
-            y: 0.0,
-            h: 4.0,
-        }
-        .to_world();
-        let behind = MapPoint {
-            x: -2.9,
-            y: 0.0,
-            h: 4.0,
-        }
-        .to_world();
+        let ahead = at(0.8, 0.0, 4.0);
+        let behind = at(-2.9, 0.0, 4.0);
         assert!((detection_range(3.0, 0.004) - 0.754_460).abs() < 1e-6);
         assert!(!sees(&ahead, &ucav, &STEALTH, &heading, 3.0));
         assert!(sees(&behind, &ucav, &STEALTH, &heading, 3.0));
-        let close_ahead = MapPoint {
-            x: 0.7,
-            y: 0.0,
-            h: 4.0,
-        }
-        .to_world();
+        let close_ahead = at(0.7, 0.0, 4.0);
         assert!(sees(&close_ahead, &ucav, &STEALTH, &heading, 3.0));
     }
 
     #[test]
     fn eq10_range_and_line_of_sight() {
-        let a = MapPoint {
-            x: 0.0,
-            y: 0.0,
-            h: 4.0,
-        }
-        .to_world();
-        let near = MapPoint {
-            x: 2.9,
-            y: 0.0,
-            h: 4.0,
-        }
-        .to_world();
-        let far = MapPoint {
-            x: 3.1,
-            y: 0.0,
-            h: 4.0,
-        }
-        .to_world();
+        let a = at(0.0, 0.0, 4.0);
+        let near = at(2.9, 0.0, 4.0);
+        let far = at(3.1, 0.0, 4.0);
         assert!(detects(&a, &near, 3.0, 1.0));
         assert!(!detects(&a, &far, 3.0, 1.0));
         // A huge radar still cannot see through the Earth.
-        let hidden = MapPoint {
-            x: 300.0,
-            y: 0.0,
-            h: 1.0,
-        }
-        .to_world();
-        let low = MapPoint {
-            x: -300.0,
-            y: 0.0,
-            h: 1.0,
-        }
-        .to_world();
+        let hidden = at(300.0, 0.0, 1.0);
+        let low = at(-300.0, 0.0, 1.0);
         assert!(!detects(&low, &hidden, 1e6, 1.0));
     }
 }
