@@ -4,7 +4,9 @@
 //! - [`sim`]: the model of `SPEC.md`, free of any networking.
 //! - [`cli`]: the `explorer-server` command line.
 //! - [`render`]: frames of the paper's Fig. 1 layout, as PNG and animated GIF.
+//! - [`service`]: the `explorer.v1` gRPC service and server.
 
 pub mod cli;
 pub mod render;
+pub mod service;
 pub mod sim;

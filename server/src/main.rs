@@ -3,7 +3,9 @@
 use std::process::ExitCode;
 
 use clap::Parser;
-use explorer_server::cli::{run_baseline, BaselineSettings, Cli, Command};
+use explorer_server::cli::{
+    run_baseline, run_serve, BaselineSettings, Cli, Command, ServeSettings,
+};
 
 fn main() -> ExitCode {
     let cli = match Cli::try_parse() {
@@ -26,6 +28,7 @@ fn main() -> ExitCode {
     };
     let result = match cli.command {
         Command::Baseline(args) => BaselineSettings::try_from(args).and_then(|s| run_baseline(&s)),
+        Command::Serve(args) => ServeSettings::try_from(args).and_then(run_serve),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

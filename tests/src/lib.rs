@@ -1,2 +1,218 @@
-//! Shared helpers for the end-to-end tests (spawn a server, connect a client). The network
-//! tests land with the protocol issue; the model's own tests live in `server/`.
+//! Shared helpers for the end-to-end tests: start explorer-server in-process on
+//! `127.0.0.1:0`, connect clients, stop it with a oneshot, and small conveniences for
+//! building requests and reading statuses. The model's own tests live in `server/`.
+
+use std::net::SocketAddr;
+use std::time::Duration;
+
+pub use explorer_proto::v1 as pb;
+use explorer_server::service::{self, ServeError, ServerConfig};
+use pb::explorer_client::ExplorerClient;
+use tokio::net::TcpListener;
+use tokio::sync::oneshot;
+use tokio::task::JoinHandle;
+use tonic::transport::{Certificate, Channel, ClientTlsConfig, Endpoint};
+use tonic::{Code, Status};
+use tonic_types::StatusExt;
+
+/// A server running in this process.
+#[derive(Debug)]
+pub struct TestServer {
+    /// Where it listens.
+    pub addr: SocketAddr,
+    /// Where its metrics are served, if they are.
+    pub metrics_addr: Option<SocketAddr>,
+    shutdown: Option<oneshot::Sender<()>>,
+    handle: Option<JoinHandle<Result<(), ServeError>>>,
+}
+
+impl TestServer {
+    /// Starts a server with `config` on 127.0.0.1:0.
+    pub async fn start(config: ServerConfig) -> TestServer {
+        Self::start_inner(config, false).await
+    }
+
+    /// Starts a server with `config` and a metrics endpoint, both on 127.0.0.1:0.
+    pub async fn start_with_metrics(config: ServerConfig) -> TestServer {
+        Self::start_inner(config, true).await
+    }
+
+    async fn start_inner(config: ServerConfig, metrics: bool) -> TestServer {
+        let listener = TcpListener::bind("127.0.0.1:0").await.expect("bind");
+        let addr = listener.local_addr().expect("local addr");
+        let metrics_listener = if metrics {
+            Some(
+                TcpListener::bind("127.0.0.1:0")
+                    .await
+                    .expect("bind metrics"),
+            )
+        } else {
+            None
+        };
+        let metrics_addr = metrics_listener.as_ref().map(|l| l.local_addr().unwrap());
+        let (tx, rx) = oneshot::channel::<()>();
+        let handle = tokio::spawn(service::run(config, listener, metrics_listener, async {
+            let _ = rx.await;
+        }));
+        TestServer {
+            addr,
+            metrics_addr,
+            shutdown: Some(tx),
+            handle: Some(handle),
+        }
+    }
+
+    /// A server with the default configuration.
+    pub async fn start_default() -> TestServer {
+        Self::start(ServerConfig::default()).await
+    }
+
+    /// The plaintext endpoint.
+    pub fn endpoint(&self) -> Endpoint {
+        Endpoint::from_shared(format!("http://{}", self.addr))
+            .expect("endpoint")
+            .tcp_nodelay(true)
+            .initial_stream_window_size(8 << 20)
+            .initial_connection_window_size(32 << 20)
+            .max_frame_size(1 << 20)
+            .connect_timeout(Duration::from_secs(5))
+    }
+
+    /// A connected plaintext channel.
+    pub async fn channel(&self) -> Channel {
+        self.endpoint().connect().await.expect("connect")
+    }
+
+    /// A connected plaintext Explorer client.
+    pub async fn client(&self) -> ExplorerClient<Channel> {
+        ExplorerClient::new(self.channel().await)
+            .max_decoding_message_size(64 << 20)
+            .max_encoding_message_size(64 << 20)
+    }
+
+    /// A TLS channel trusting `ca_pem`, for the host name `localhost`.
+    pub async fn tls_channel(&self, ca_pem: &str) -> Result<Channel, tonic::transport::Error> {
+        Endpoint::from_shared(format!("https://localhost:{}", self.addr.port()))
+            .expect("endpoint")
+            .tls_config(
+                ClientTlsConfig::new()
+                    .ca_certificate(Certificate::from_pem(ca_pem))
+                    .domain_name("localhost"),
+            )?
+            .connect()
+            .await
+    }
+
+    /// Signals shutdown and waits for the server to finish draining.
+    pub async fn stop(mut self) -> Result<(), ServeError> {
+        if let Some(tx) = self.shutdown.take() {
+            let _ = tx.send(());
+        }
+        let handle = self.handle.take().expect("running");
+        tokio::time::timeout(Duration::from_secs(30), handle)
+            .await
+            .expect("the server stops within 30 s")
+            .expect("the server task does not panic")
+    }
+}
+
+impl Drop for TestServer {
+    fn drop(&mut self) {
+        if let Some(tx) = self.shutdown.take() {
+            let _ = tx.send(());
+        }
+    }
+}
+
+/// A self-signed certificate for `localhost` and its key, PEM.
+pub fn self_signed() -> (String, String) {
+    let rcgen::CertifiedKey { cert, signing_key } =
+        rcgen::generate_simple_self_signed(vec!["localhost".to_owned()]).expect("certificate");
+    (cert.pem(), signing_key.serialize_pem())
+}
+
+/// A CreateEpisode request with a seed and a custom step limit at level D0's τ.
+pub fn create(seed: u64, step_limit: u32) -> pb::CreateEpisodeRequest {
+    pb::CreateEpisodeRequest {
+        timing: Some(pb::create_episode_request::Timing::Custom(
+            pb::CustomTiming {
+                tau: 1.0,
+                step_limit,
+            },
+        )),
+        seed: Some(seed),
+        ..Default::default()
+    }
+}
+
+/// Creates an episode and returns its id and the full reply.
+pub async fn create_episode(
+    client: &mut ExplorerClient<Channel>,
+    request: pb::CreateEpisodeRequest,
+) -> (String, pb::CreateEpisodeResponse) {
+    let reply = client
+        .create_episode(request)
+        .await
+        .expect("create episode")
+        .into_inner();
+    let id = reply.episode.as_ref().expect("episode").episode_id.clone();
+    (id, reply)
+}
+
+/// A Step request.
+pub fn step(id: &str, action: [f64; 2]) -> pb::StepRequest {
+    pb::StepRequest {
+        episode_id: id.to_owned(),
+        action: action.to_vec(),
+    }
+}
+
+/// A deterministic action sequence: item `i` of stream `stream`, each component in
+/// [-1.2, 1.2] (slightly outside the box, so that clipping is exercised).
+pub fn action(stream: u64, i: u64) -> [f64; 2] {
+    let a = explorer_server::sim::derive_seed(stream, 2 * i);
+    let b = explorer_server::sim::derive_seed(stream, 2 * i + 1);
+    let unit = |x: u64| (x >> 11) as f64 / (1u64 << 53) as f64;
+    [2.4 * unit(a) - 1.2, 2.4 * unit(b) - 1.2]
+}
+
+/// Asserts that `status` has `code` and, for INVALID_ARGUMENT, a BadRequest violation on
+/// exactly `field` whose description contains `allowed`.
+pub fn assert_status(status: &Status, code: Code, field: Option<&str>, allowed: &str) {
+    assert_eq!(status.code(), code, "{status:?}");
+    assert!(
+        status.message().contains(allowed),
+        "message `{}` should contain `{allowed}`",
+        status.message()
+    );
+    if let Some(field) = field {
+        let bad = status
+            .get_details_bad_request()
+            .unwrap_or_else(|| panic!("BadRequest details in {status:?}"));
+        assert_eq!(bad.field_violations.len(), 1, "{bad:?}");
+        assert_eq!(bad.field_violations[0].field, field, "{bad:?}");
+        assert!(
+            bad.field_violations[0].description.contains(allowed),
+            "{bad:?} should contain `{allowed}`"
+        );
+    }
+}
+
+/// The bit patterns of an observation's vector, for exact comparison.
+pub fn bits(values: &[f64]) -> Vec<u64> {
+    values.iter().map(|v| v.to_bits()).collect()
+}
+
+/// Fetches `GET /metrics` from `addr` over plain HTTP/1.1 and returns the body.
+pub async fn scrape(addr: SocketAddr) -> String {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let mut s = tokio::net::TcpStream::connect(addr).await.expect("connect");
+    s.write_all(b"GET /metrics HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n")
+        .await
+        .expect("write");
+    let mut out = String::new();
+    s.read_to_string(&mut out).await.expect("read");
+    let (head, body) = out.split_once("\r\n\r\n").expect("an HTTP response");
+    assert!(head.starts_with("HTTP/1.1 200"), "{head}");
+    body.to_owned()
+}

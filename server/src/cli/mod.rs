@@ -2,10 +2,13 @@
 //! then run. Every error prints on one line and exits with status 2.
 
 mod baseline;
+mod serve;
 
 pub use baseline::{
     format_report, measure_baseline, run_baseline, BaselineArgs, BaselineReport, BaselineSettings,
 };
+
+pub use serve::{run_serve, ServeArgs, ServeSettings};
 
 use crate::sim::SimError;
 
@@ -18,6 +21,9 @@ pub enum CliError {
     /// The model refused the settings.
     #[error(transparent)]
     Sim(#[from] SimError),
+    /// The server could not run.
+    #[error("server: {0}")]
+    Serve(#[from] crate::service::ServeError),
 }
 
 use clap::{Parser, Subcommand};
@@ -36,4 +42,6 @@ pub struct Cli {
 pub enum Command {
     /// Run a baseline policy in-process for N episodes and print WR, PMC, MAR, BHA.
     Baseline(BaselineArgs),
+    /// Serve explorer.v1 over gRPC until SIGINT/SIGTERM (then drain).
+    Serve(ServeArgs),
 }

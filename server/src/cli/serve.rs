@@ -1,0 +1,289 @@
+//! `explorer-server serve`: the gRPC server. Flags (each with an environment fallback) are
+//! validated into [`ServeSettings`], then the server runs until SIGINT or SIGTERM and drains.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use clap::Args;
+
+use super::CliError;
+use crate::service::{self, Limits, ServerConfig, TlsPem};
+
+/// Raw flags of `serve`.
+#[derive(Debug, Args)]
+pub struct ServeArgs {
+    /// Address to listen on. The default is loopback only; bind 0.0.0.0 (in a container, say)
+    /// together with --auth-token-file and TLS.
+    #[arg(long, env = "EXPLORER_ADDR", default_value = "127.0.0.1:50051")]
+    pub addr: String,
+    /// Most episodes held at once; CreateEpisode and Restore beyond it fail with
+    /// RESOURCE_EXHAUSTED. At least 1.
+    #[arg(long, env = "EXPLORER_MAX_EPISODES", default_value_t = 1024)]
+    pub max_episodes: usize,
+    /// Seconds after which an episode that no call has touched is evicted; 0 = never.
+    #[arg(
+        long,
+        env = "EXPLORER_IDLE_TIMEOUT",
+        default_value_t = 600.0,
+        value_name = "SECONDS"
+    )]
+    pub idle_timeout: f64,
+    /// Most items in one StepBatch; more fail with RESOURCE_EXHAUSTED. At least 1.
+    #[arg(long, env = "EXPLORER_MAX_BATCH", default_value_t = 1024)]
+    pub max_batch: usize,
+    /// Largest request or reply message, bytes, [65536, 1073741824].
+    #[arg(long, env = "EXPLORER_MAX_MESSAGE_BYTES", default_value_t = 4 << 20)]
+    pub max_message_bytes: usize,
+    /// Serve Prometheus metrics at http://ADDR/metrics (off when absent).
+    #[arg(long, env = "EXPLORER_METRICS_ADDR")]
+    pub metrics_addr: Option<String>,
+    /// PEM certificate chain for TLS (rustls); needs --tls-key.
+    #[arg(long, env = "EXPLORER_TLS_CERT", requires = "tls_key")]
+    pub tls_cert: Option<PathBuf>,
+    /// PEM private key for TLS; needs --tls-cert.
+    #[arg(long, env = "EXPLORER_TLS_KEY", requires = "tls_cert")]
+    pub tls_key: Option<PathBuf>,
+    /// File holding a bearer token; every call (health checks excepted) must then carry
+    /// `authorization: Bearer <token>` or fails with UNAUTHENTICATED. Surrounding whitespace
+    /// is ignored.
+    #[arg(long, env = "EXPLORER_AUTH_TOKEN_FILE")]
+    pub auth_token_file: Option<PathBuf>,
+    /// Seconds the drain after SIGINT/SIGTERM waits for open calls and streams.
+    #[arg(
+        long,
+        env = "EXPLORER_DRAIN_TIMEOUT",
+        default_value_t = 10.0,
+        value_name = "SECONDS"
+    )]
+    pub drain_timeout: f64,
+}
+
+/// Validated settings of `serve`.
+#[derive(Debug, Clone)]
+pub struct ServeSettings {
+    /// Where to listen.
+    pub addr: SocketAddr,
+    /// Where to serve metrics, if anywhere.
+    pub metrics_addr: Option<SocketAddr>,
+    /// The server's configuration.
+    pub config: ServerConfig,
+}
+
+fn seconds(flag: &str, value: f64, zero_means_never: bool) -> Result<Option<Duration>, CliError> {
+    if !value.is_finite() || !(0.0..=1e9).contains(&value) {
+        return Err(CliError::Flag(format!(
+            "{flag}: {value} is out of range: allowed seconds in [0, 1e9]"
+        )));
+    }
+    Ok(if zero_means_never && value == 0.0 {
+        None
+    } else {
+        Some(Duration::from_secs_f64(value))
+    })
+}
+
+fn address(flag: &str, value: &str) -> Result<SocketAddr, CliError> {
+    value.parse().map_err(|e| {
+        CliError::Flag(format!(
+            "{flag}: `{value}` is not an address ({e}): allowed IP:PORT, e.g. 127.0.0.1:50051"
+        ))
+    })
+}
+
+fn read(flag: &str, path: &PathBuf) -> Result<Vec<u8>, CliError> {
+    std::fs::read(path)
+        .map_err(|e| CliError::Flag(format!("{flag}: cannot read {}: {e}", path.display())))
+}
+
+impl TryFrom<ServeArgs> for ServeSettings {
+    type Error = CliError;
+
+    fn try_from(a: ServeArgs) -> Result<Self, CliError> {
+        let addr = address("--addr", &a.addr)?;
+        let metrics_addr = a
+            .metrics_addr
+            .as_deref()
+            .map(|m| address("--metrics-addr", m))
+            .transpose()?;
+        if a.max_episodes == 0 {
+            return Err(CliError::Flag(
+                "--max-episodes: 0 is out of range: allowed an integer >= 1".into(),
+            ));
+        }
+        if a.max_batch == 0 || a.max_batch > 1 << 20 {
+            return Err(CliError::Flag(format!(
+                "--max-batch: {} is out of range: allowed [1, 1048576]",
+                a.max_batch
+            )));
+        }
+        if !(1 << 16..=1 << 30).contains(&a.max_message_bytes) {
+            return Err(CliError::Flag(format!(
+                "--max-message-bytes: {} is out of range: allowed [65536, 1073741824]",
+                a.max_message_bytes
+            )));
+        }
+        // A full reply item (transition and same-step reset) stays under this many bytes, so
+        // that a batch at the cap always fits the message limit.
+        const REPLY_ITEM_BYTES: usize = 640;
+        if a.max_batch.saturating_mul(REPLY_ITEM_BYTES) > a.max_message_bytes {
+            return Err(CliError::Flag(format!(
+                "--max-batch {} needs --max-message-bytes >= {} ({REPLY_ITEM_BYTES} bytes per reply item), got {}",
+                a.max_batch,
+                a.max_batch.saturating_mul(REPLY_ITEM_BYTES),
+                a.max_message_bytes
+            )));
+        }
+        let idle_timeout = seconds("--idle-timeout", a.idle_timeout, true)?;
+        let drain_timeout = seconds("--drain-timeout", a.drain_timeout, false)?.unwrap_or_default();
+        let tls = match (&a.tls_cert, &a.tls_key) {
+            (Some(cert), Some(key)) => Some(TlsPem {
+                cert: read("--tls-cert", cert)?,
+                key: read("--tls-key", key)?,
+            }),
+            (None, None) => None,
+            _ => {
+                return Err(CliError::Flag(
+                    "--tls-cert and --tls-key: give both or neither".into(),
+                ))
+            }
+        };
+        let auth_token = match &a.auth_token_file {
+            None => None,
+            Some(path) => {
+                let bytes = read("--auth-token-file", path)?;
+                let token = String::from_utf8(bytes).map_err(|_| {
+                    CliError::Flag("--auth-token-file: the token is not UTF-8".into())
+                })?;
+                let token = token.trim();
+                if token.is_empty() || !token.bytes().all(|b| b.is_ascii_graphic()) {
+                    return Err(CliError::Flag(format!(
+                        "--auth-token-file: {}: allowed a non-empty token of visible ASCII characters",
+                        path.display()
+                    )));
+                }
+                Some(token.to_owned())
+            }
+        };
+        Ok(ServeSettings {
+            addr,
+            metrics_addr,
+            config: ServerConfig {
+                limits: Limits {
+                    max_episodes: a.max_episodes,
+                    max_batch: a.max_batch,
+                    idle_timeout,
+                    max_message_bytes: a.max_message_bytes,
+                },
+                tls,
+                auth_token,
+                drain_timeout,
+            },
+        })
+    }
+}
+
+/// Runs the server until SIGINT or SIGTERM, then drains.
+pub fn run_serve(settings: ServeSettings) -> Result<(), CliError> {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    // A subscriber may already be installed (tests); that one is kept.
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| CliError::Flag(format!("cannot start the async runtime: {e}")))?;
+    runtime.block_on(async move {
+        let listener = tokio::net::TcpListener::bind(settings.addr)
+            .await
+            .map_err(|e| CliError::Flag(format!("--addr {}: {e}", settings.addr)))?;
+        let metrics = match settings.metrics_addr {
+            Some(m) => Some(
+                tokio::net::TcpListener::bind(m)
+                    .await
+                    .map_err(|e| CliError::Flag(format!("--metrics-addr {m}: {e}")))?,
+            ),
+            None => None,
+        };
+        if !settings.addr.ip().is_loopback() && settings.config.auth_token.is_none() {
+            tracing::warn!(addr = %settings.addr, "listening beyond loopback without --auth-token-file: anyone who can reach it can use it");
+        }
+        service::run(
+            settings.config,
+            listener,
+            metrics,
+            service::shutdown_signal(),
+        )
+        .await?;
+        Ok(())
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Debug, Parser)]
+    struct Wrapper {
+        #[command(flatten)]
+        serve: ServeArgs,
+    }
+
+    fn settings(args: &[&str]) -> Result<ServeSettings, CliError> {
+        let mut argv = vec!["serve"];
+        argv.extend_from_slice(args);
+        ServeSettings::try_from(Wrapper::try_parse_from(argv).expect("parses").serve)
+    }
+
+    #[test]
+    fn defaults_are_loopback_with_the_documented_limits() {
+        let s = settings(&[]).unwrap();
+        assert_eq!(s.addr, "127.0.0.1:50051".parse().unwrap());
+        assert_eq!(s.metrics_addr, None);
+        assert_eq!(s.config.limits.max_episodes, 1024);
+        assert_eq!(s.config.limits.max_batch, 1024);
+        assert_eq!(s.config.limits.idle_timeout, Some(Duration::from_secs(600)));
+        assert!(s.config.tls.is_none() && s.config.auth_token.is_none());
+    }
+
+    #[test]
+    fn flags_out_of_range_name_themselves() {
+        for (args, flag) in [
+            (&["--addr", "localhost"][..], "--addr"),
+            (&["--max-episodes", "0"][..], "--max-episodes"),
+            (&["--idle-timeout=-1"][..], "--idle-timeout"),
+            (&["--idle-timeout", "NaN"][..], "--idle-timeout"),
+            (&["--max-batch", "100000"][..], "--max-batch"),
+            (
+                &["--auth-token-file", "/nonexistent/token"][..],
+                "--auth-token-file",
+            ),
+        ] {
+            let e = settings(args).unwrap_err().to_string();
+            assert!(e.starts_with(flag), "{args:?}: {e}");
+        }
+        assert_eq!(
+            settings(&["--idle-timeout", "0"])
+                .unwrap()
+                .config
+                .limits
+                .idle_timeout,
+            None
+        );
+    }
+
+    #[test]
+    fn the_token_file_is_trimmed() {
+        let path = std::env::temp_dir().join(format!("explorer-token-{}", std::process::id()));
+        std::fs::write(&path, "  s3cret\n").unwrap();
+        let s = settings(&["--auth-token-file", path.to_str().unwrap()]).unwrap();
+        assert_eq!(s.config.auth_token.as_deref(), Some("s3cret"));
+        std::fs::write(&path, "\n").unwrap();
+        assert!(settings(&["--auth-token-file", path.to_str().unwrap()]).is_err());
+        let _ = std::fs::remove_file(path);
+    }
+}

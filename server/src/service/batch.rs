@@ -1,0 +1,297 @@
+//! StepBatch: N (episode, action) pairs in one call, validated as a whole, then stepped in
+//! parallel across cores with each episode's own lock held. Episodes are locked in id
+//! order, so two batches that share episodes cannot deadlock, and a batch never waits on a
+//! lock over the whole table.
+
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::sync::Arc;
+
+use explorer_proto::v1 as pb;
+
+use super::convert::{parse_action_at, reset_result_with_detail, step_result_with_detail};
+use super::registry::{OwnedEpisodeGuard, Registry, Slot};
+use super::status::ServiceError;
+use crate::sim::{Episode, SimError};
+
+/// Batches at least this long are stepped off the async runtime (on its blocking pool) and
+/// split across cores; shorter ones inline, where a hand-off would cost more than it saves.
+pub const PARALLEL_MIN: usize = 64;
+
+/// The fewest items one chunk steps, so that a hand-off to another thread pays for itself.
+const CHUNK_MIN: usize = 64;
+
+/// The machine's cores, read once.
+fn cores() -> usize {
+    static CORES: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
+    *CORES.get_or_init(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+}
+
+/// The validated autoreset mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AutoReset {
+    /// Ended episodes are an error.
+    Off,
+    /// Reset right after the step that ends an episode; both reported.
+    SameStep,
+    /// The item after the end resets instead of stepping.
+    NextStep,
+}
+
+impl AutoReset {
+    /// From the wire value.
+    pub fn from_proto(value: i32, field: &str) -> Result<AutoReset, ServiceError> {
+        match pb::AutoReset::try_from(value) {
+            Ok(pb::AutoReset::Off) => Ok(AutoReset::Off),
+            Ok(pb::AutoReset::SameStep) => Ok(AutoReset::SameStep),
+            Ok(pb::AutoReset::NextStep) => Ok(AutoReset::NextStep),
+            Err(_) => Err(ServiceError::invalid(
+                field,
+                format!("is {value}: allowed AUTO_RESET_OFF (0), AUTO_RESET_SAME_STEP (1) or AUTO_RESET_NEXT_STEP (2)"),
+            )),
+        }
+    }
+}
+
+/// A batch whose ids and actions have been checked.
+#[derive(Debug)]
+pub(super) struct Batch {
+    items: Vec<(String, Arc<Slot>, [f64; 2])>,
+    mode: AutoReset,
+    /// Every field in the results (`RESULT_DETAIL_FULL`), or the lean form.
+    full: bool,
+    /// Item indices in lock order.
+    order: Vec<usize>,
+}
+
+impl Batch {
+    /// Checks the request: size, modes, ids (known, not repeated) and actions. `prefix` is
+    /// the path of the request in its message (empty for StepBatch, `step_batch.` in a
+    /// stream).
+    pub(super) fn validate(
+        registry: &Registry,
+        request: pb::StepBatchRequest,
+        max_batch: usize,
+        prefix: &str,
+    ) -> Result<Batch, ServiceError> {
+        let len = request.items.len();
+        if len > max_batch {
+            return Err(ServiceError::BatchCap {
+                len,
+                cap: max_batch,
+            });
+        }
+        let mode = AutoReset::from_proto(request.auto_reset, &format!("{prefix}auto_reset"))?;
+        let full = match pb::ResultDetail::try_from(request.detail) {
+            Ok(pb::ResultDetail::Full) => true,
+            Ok(pb::ResultDetail::Vector) => false,
+            Err(_) => {
+                return Err(ServiceError::invalid(
+                    format!("{prefix}detail"),
+                    format!(
+                        "is {}: allowed RESULT_DETAIL_FULL (0) or RESULT_DETAIL_VECTOR (1)",
+                        request.detail
+                    ),
+                ))
+            }
+        };
+        let actions = request
+            .items
+            .iter()
+            .enumerate()
+            .map(|(i, item)| parse_action_at(&item.action, || format!("{prefix}items[{i}].action")))
+            .collect::<Result<Vec<_>, _>>()?;
+        let slots = registry.get_many(
+            request.items.iter().map(|item| item.episode_id.as_str()),
+            |i| format!("{prefix}items[{i}].episode_id"),
+        )?;
+        // Lock order (by episode number) also finds repeated episodes: they sort next to
+        // each other, the first occurrence first.
+        let mut order: Vec<usize> = (0..len).collect();
+        order.sort_unstable_by_key(|&i| (slots[i].number(), i));
+        for pair in order.windows(2) {
+            if slots[pair[0]].number() == slots[pair[1]].number() {
+                let (first, i) = (pair[0], pair[1]);
+                return Err(ServiceError::invalid(
+                    format!("{prefix}items[{i}].episode_id"),
+                    format!(
+                        "repeats the episode of items[{first}]: allowed each episode at most once per batch"
+                    ),
+                ));
+            }
+        }
+        let items = request
+            .items
+            .into_iter()
+            .zip(slots)
+            .zip(actions)
+            .map(|((item, slot), action)| (item.episode_id, slot, action))
+            .collect();
+        Ok(Batch {
+            items,
+            mode,
+            full,
+            order,
+        })
+    }
+
+    /// Items in the batch.
+    pub(super) fn len(&self) -> usize {
+        self.items.len()
+    }
+
+    /// Locks every episode in id order and checks that each may step: the all-or-nothing
+    /// point. Nothing has been stepped when this fails.
+    fn lock(&self, prefix: &str) -> Result<Vec<Work>, ServiceError> {
+        let mut work = Vec::with_capacity(self.items.len());
+        for &i in &self.order {
+            let (_, slot, action) = &self.items[i];
+            let episode = slot.lock_owned();
+            if self.mode != AutoReset::NextStep {
+                if let Some(outcome) = episode.outcome() {
+                    return Err(ServiceError::sim(
+                        SimError::EpisodeEnded { outcome },
+                        format!("{prefix}items[{i}]"),
+                    ));
+                }
+            }
+            work.push(Work {
+                index: i,
+                action: *action,
+                episode,
+            });
+        }
+        Ok(work)
+    }
+
+    /// The results in request order, and the number of environment steps taken.
+    fn finish(
+        self,
+        registry: &Registry,
+        prefix: &str,
+        outcomes: Vec<Outcome>,
+    ) -> Result<(Vec<pb::StepBatchItemResult>, u64), ServiceError> {
+        let items = self.items;
+        let mut results: Vec<Option<pb::StepBatchItemResult>> = vec![None; items.len()];
+        let mut steps = 0;
+        let mut failure = None;
+        for (i, outcome) in outcomes {
+            let (id, slot, _) = &items[i];
+            match outcome {
+                Ok(Ok((result, reset))) => {
+                    if result.is_some() {
+                        slot.add_steps(1);
+                        steps += 1;
+                    }
+                    results[i] = Some(pb::StepBatchItemResult {
+                        episode_id: id.clone(),
+                        result,
+                        reset,
+                    });
+                }
+                Ok(Err(e)) => failure = Some(ServiceError::sim(e, format!("{prefix}items[{i}]"))),
+                Err(_) => {
+                    // A model bug: the episode's state is unknown, so it is dropped.
+                    let _ = registry.remove(id, "episode_id");
+                    failure = Some(ServiceError::Internal(format!(
+                        "the model panicked on episode {id}; the episode was dropped"
+                    )));
+                }
+            }
+        }
+        if let Some(e) = failure {
+            return Err(e);
+        }
+        Ok((results.into_iter().flatten().collect(), steps))
+    }
+}
+
+/// One item ready to step: its index in the request, its action, and its locked episode.
+/// The guard is owned and `Send`, so the item can be stepped on any thread.
+struct Work {
+    index: usize,
+    action: [f64; 2],
+    episode: OwnedEpisodeGuard,
+}
+
+/// What stepping one item gave: its index, and the step's result or the panic it raised.
+type Outcome = (
+    usize,
+    std::thread::Result<Result<(Option<pb::StepResult>, Option<pb::ResetResult>), SimError>>,
+);
+
+/// Steps `work` on this thread; each guard is released as soon as its item is done.
+fn step_all(work: Vec<Work>, mode: AutoReset, full: bool) -> Vec<Outcome> {
+    work.into_iter()
+        .map(|mut w| {
+            let outcome = catch_unwind(AssertUnwindSafe(|| {
+                step_item(&mut w.episode, w.action, mode, full)
+            }));
+            (w.index, outcome)
+        })
+        .collect()
+}
+
+/// One item: a step (with same-step autoreset) or a next-step reset.
+fn step_item(
+    episode: &mut Episode,
+    action: [f64; 2],
+    mode: AutoReset,
+    full: bool,
+) -> Result<(Option<pb::StepResult>, Option<pb::ResetResult>), SimError> {
+    if mode == AutoReset::NextStep && episode.outcome().is_some() {
+        episode.reset(None);
+        return Ok((None, Some(reset_result_with_detail(episode, full))));
+    }
+    let r = episode.step(action)?;
+    let result = step_result_with_detail(&r, episode.seed(), full);
+    let reset = if mode == AutoReset::SameStep && r.info.outcome.is_some() {
+        episode.reset(None);
+        Some(reset_result_with_detail(episode, full))
+    } else {
+        None
+    };
+    Ok((Some(result), reset))
+}
+
+/// Validates and runs a batch. A short one is locked and stepped right here; a long one is
+/// locked on the runtime's blocking pool and stepped there in up to one chunk per core
+/// (pool threads sleep when idle, so a small machine's cores stay free for the client and the
+/// transport; a work-stealing pool's spinning, or a thread spawned per call, measurably cost
+/// more here).
+pub async fn step_batch(
+    registry: Arc<Registry>,
+    request: pb::StepBatchRequest,
+    max_batch: usize,
+    prefix: &'static str,
+) -> Result<(pb::StepBatchResponse, u64), ServiceError> {
+    let batch = Batch::validate(&registry, request, max_batch, prefix)?;
+    let (mode, full) = (batch.mode, batch.full);
+    let (results, steps) = if batch.len() < PARALLEL_MIN {
+        let work = batch.lock(prefix)?;
+        let outcomes = step_all(work, mode, full);
+        batch.finish(&registry, prefix, outcomes)?
+    } else {
+        let runtime = tokio::runtime::Handle::current();
+        tokio::task::spawn_blocking(move || {
+            let lost = || ServiceError::Internal("a batch worker stopped without an answer".into());
+            let mut work = batch.lock(prefix)?;
+            let chunks = cores().min(work.len() / CHUNK_MIN).max(1);
+            let size = work.len().div_ceil(chunks);
+            // This thread steps the first chunk; each other chunk goes to another thread of
+            // the pool.
+            let mut helpers = Vec::with_capacity(chunks);
+            while work.len() > size {
+                let chunk = work.split_off(work.len() - size.min(work.len() - size));
+                helpers.push(runtime.spawn_blocking(move || step_all(chunk, mode, full)));
+            }
+            let mut outcomes = step_all(work, mode, full);
+            for helper in helpers {
+                outcomes.extend(runtime.block_on(helper).map_err(|_| lost())?);
+            }
+            batch.finish(&registry, prefix, outcomes)
+        })
+        .await
+        .map_err(|_| ServiceError::Internal("a batch worker stopped without an answer".into()))??
+    };
+    Ok((pb::StepBatchResponse { results }, steps))
+}

@@ -1,0 +1,239 @@
+//! Assembles and runs the gRPC server: the Explorer service (behind the bearer-token
+//! interceptor), grpc.health.v1, server reflection (v1 and v1alpha), optional TLS, the idle
+//! eviction task, the metrics endpoint, and the graceful drain on shutdown.
+
+use std::future::Future;
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::time::Duration;
+
+use explorer_proto::v1 as pb;
+use tokio::net::TcpListener;
+use tokio::sync::watch;
+use tonic::service::interceptor::InterceptedService;
+use tonic::transport::server::TcpIncoming;
+use tonic::transport::{Identity, Server, ServerTlsConfig};
+
+use super::auth::BearerAuth;
+use super::explorer::{ExplorerService, Limits, Shared};
+use super::metrics::{serve_metrics, Metrics};
+use super::oversize::resource_exhausted_when_too_large;
+use super::stream::drained;
+
+/// PEM-encoded certificate chain and private key for TLS.
+#[derive(Clone)]
+pub struct TlsPem {
+    /// The certificate chain, PEM.
+    pub cert: Vec<u8>,
+    /// The private key, PEM.
+    pub key: Vec<u8>,
+}
+
+impl std::fmt::Debug for TlsPem {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TlsPem").finish_non_exhaustive()
+    }
+}
+
+/// Everything the server needs, validated.
+#[derive(Debug, Clone)]
+pub struct ServerConfig {
+    /// The limits.
+    pub limits: Limits,
+    /// TLS; `None`: plaintext.
+    pub tls: Option<TlsPem>,
+    /// The bearer token every call must carry; `None`: no authentication.
+    pub auth_token: Option<String>,
+    /// How long the drain waits for open calls and streams before closing them.
+    pub drain_timeout: Duration,
+}
+
+impl Default for ServerConfig {
+    fn default() -> Self {
+        ServerConfig {
+            limits: Limits {
+                max_episodes: 1024,
+                max_batch: 1024,
+                idle_timeout: Some(Duration::from_secs(600)),
+                max_message_bytes: 4 << 20,
+            },
+            tls: None,
+            auth_token: None,
+            drain_timeout: Duration::from_secs(10),
+        }
+    }
+}
+
+/// Why the server could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum ServeError {
+    /// TLS or the transport refused to start.
+    #[error("transport: {0}")]
+    Transport(#[from] tonic::transport::Error),
+    /// Reflection could not load a descriptor set.
+    #[error("reflection: {0}")]
+    Reflection(#[from] tonic_reflection::server::Error),
+    /// Socket trouble.
+    #[error("{0}")]
+    Io(#[from] std::io::Error),
+}
+
+/// Serves on `listener` (and metrics on `metrics_listener`) until `shutdown` completes, then
+/// drains: health turns NOT_SERVING, streams end with UNAVAILABLE, no new connection is
+/// accepted, and open calls get up to `drain_timeout` to finish.
+pub async fn run(
+    config: ServerConfig,
+    listener: TcpListener,
+    metrics_listener: Option<TcpListener>,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> Result<(), ServeError> {
+    let addr: SocketAddr = listener.local_addr()?;
+    let metrics = Arc::new(Metrics::new());
+    let (drain_tx, drain_rx) = watch::channel(false);
+    let auth = BearerAuth::new(config.auth_token.clone());
+    let mut extra = Vec::new();
+    if auth.enabled() {
+        extra.push("auth");
+    }
+    if config.tls.is_some() {
+        extra.push("tls");
+    }
+    let shared = Arc::new(Shared::new(
+        config.limits,
+        Arc::clone(&metrics),
+        drain_rx.clone(),
+        extra,
+    ));
+
+    let (health, health_service) = tonic_health::server::health_reporter();
+    health
+        .set_serving::<pb::explorer_server::ExplorerServer<ExplorerService>>()
+        .await;
+
+    let reflection_v1 = tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(pb::FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        .build_v1()?;
+    let reflection_v1alpha = tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(pb::FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        .build_v1alpha()?;
+
+    let max = config.limits.max_message_bytes;
+    let explorer =
+        pb::explorer_server::ExplorerServer::new(ExplorerService::new(Arc::clone(&shared)))
+            .max_decoding_message_size(max)
+            .max_encoding_message_size(max);
+
+    // Windows well above HTTP/2's 64 KiB default, so that a large batch and its reply travel
+    // without waiting for WINDOW_UPDATE round trips.
+    let window = u32::try_from(max.max(1 << 20)).unwrap_or(u32::MAX);
+    let mut builder = Server::builder()
+        .tcp_nodelay(true)
+        .initial_stream_window_size(window)
+        .initial_connection_window_size(window.saturating_mul(4))
+        .max_frame_size(1 << 20);
+    if let Some(tls) = &config.tls {
+        builder = builder
+            .tls_config(ServerTlsConfig::new().identity(Identity::from_pem(&tls.cert, &tls.key)))?;
+    }
+    let router = builder
+        .layer(tower::util::MapResponseLayer::new(
+            resource_exhausted_when_too_large,
+        ))
+        .add_service(health_service)
+        .add_service(InterceptedService::new(reflection_v1, auth.clone()))
+        .add_service(InterceptedService::new(reflection_v1alpha, auth.clone()))
+        .add_service(InterceptedService::new(explorer, auth));
+
+    if let Some(timeout) = config.limits.idle_timeout {
+        tokio::spawn(evict_idle(Arc::clone(&shared), timeout, drain_rx.clone()));
+    }
+    if let Some(listener) = metrics_listener {
+        let metrics_addr = listener.local_addr()?;
+        let mut done = drain_rx.clone();
+        tokio::spawn(async move {
+            let stop = async move { drained(&mut done).await };
+            if let Err(e) = serve_metrics(listener, metrics, stop).await {
+                tracing::error!(error = %e, "metrics endpoint failed");
+            }
+        });
+        tracing::info!(%metrics_addr, "metrics on http://{metrics_addr}/metrics");
+    }
+
+    let signal = {
+        let health = health.clone();
+        async move {
+            shutdown.await;
+            tracing::info!("shutdown requested: draining");
+            drain_tx.send_replace(true);
+            health
+                .set_not_serving::<pb::explorer_server::ExplorerServer<ExplorerService>>()
+                .await;
+            health
+                .set_service_status("", tonic_health::ServingStatus::NotServing)
+                .await;
+        }
+    };
+    tracing::info!(%addr, tls = config.tls.is_some(), "explorer.v1 serving");
+    let incoming = TcpIncoming::from(listener).with_nodelay(Some(true));
+    let server = router.serve_with_incoming_shutdown(incoming, signal);
+    tokio::pin!(server);
+    let mut draining = drain_rx.clone();
+    let deadline = async {
+        drained(&mut draining).await;
+        tokio::time::sleep(config.drain_timeout).await;
+    };
+    tokio::select! {
+        result = &mut server => result?,
+        () = deadline => {
+            tracing::warn!(timeout = ?config.drain_timeout, "drain timed out; closing the remaining connections");
+        }
+    }
+    tracing::info!(episodes = shared.registry.len(), "server stopped");
+    Ok(())
+}
+
+/// Evicts episodes idle for `timeout`, checking a few times per timeout, until the drain.
+async fn evict_idle(shared: Arc<Shared>, timeout: Duration, mut draining: watch::Receiver<bool>) {
+    let period = (timeout / 4).clamp(Duration::from_millis(10), Duration::from_secs(1));
+    let mut tick = tokio::time::interval(period);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    loop {
+        tokio::select! {
+            _ = tick.tick() => {}
+            () = drained(&mut draining) => return,
+        }
+        let evicted = shared.registry.evict_idle(timeout);
+        if !evicted.is_empty() {
+            shared.metrics.record_evicted(evicted.len());
+            shared.metrics.set_active(shared.registry.len());
+            for id in &evicted {
+                tracing::info!(episode_id = %id, ?timeout, "episode evicted after being idle");
+            }
+        }
+    }
+}
+
+/// Completes on SIGINT or SIGTERM (Ctrl-C only where there is no SIGTERM).
+pub async fn shutdown_signal() {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{signal, SignalKind};
+        match signal(SignalKind::terminate()) {
+            Ok(mut term) => {
+                tokio::select! {
+                    _ = tokio::signal::ctrl_c() => {}
+                    _ = term.recv() => {}
+                }
+            }
+            Err(_) => {
+                let _ = tokio::signal::ctrl_c().await;
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = tokio::signal::ctrl_c().await;
+    }
+}
