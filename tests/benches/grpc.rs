@@ -71,8 +71,16 @@ fn percentile(sorted: &[Duration], q: f64) -> Duration {
 }
 
 fn main() {
-    let quick = std::env::args().any(|a| a == "--quick");
-    let scale = if quick { 0.2 } else { 1.0 };
+    // `cargo bench` passes `--bench`; `cargo test --all-targets` passes nothing and gets a
+    // smoke run that only proves the bench still works.
+    let args: Vec<String> = std::env::args().collect();
+    let scale = if !args.iter().any(|a| a == "--bench") {
+        0.02
+    } else if args.iter().any(|a| a == "--quick") {
+        0.2
+    } else {
+        1.0
+    };
     let budget = Duration::from_secs_f64(2.0 * scale);
 
     // The in-process model.
