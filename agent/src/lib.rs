@@ -1,2 +1,28 @@
-//! The learning agent of AGENT.md lands with its own issue; until then this crate exports
-//! nothing.
+//! The learning agent of AGENT.md: the paper's DDPG (Sec. IV-A) acting on the belief of a
+//! variational model (Sec. IV-B), on tch (libtorch), trained and evaluated through
+//! explorer-server over gRPC only.
+//!
+//! - [`config`]: every hyper-parameter, the `paper` and `tuned` presets.
+//! - [`optim`], [`gaussian`], [`mlp`]: the building blocks (AdaDelta and Adam on tensors).
+//! - [`belief`]: generative model, recognition LSTM, ELBO, sequence memory, online filter.
+//! - [`ddpg`], [`replay`], [`noise`]: the actor-critic.
+//! - [`agent`], [`checkpoint`]: the agent as one value, atomic files and checkpoints.
+//! - [`env`]: the gRPC side (StepBatch over many episodes, wire → percept conversion, seeds).
+//! - [`train`], [`eval`], [`report`], [`metrics`], [`cli`]: the commands.
+
+pub mod agent;
+pub mod belief;
+pub mod checkpoint;
+pub mod cli;
+pub mod config;
+pub mod ddpg;
+pub mod env;
+pub mod eval;
+pub mod gaussian;
+pub mod metrics;
+pub mod mlp;
+pub mod noise;
+pub mod optim;
+pub mod replay;
+pub mod report;
+pub mod train;

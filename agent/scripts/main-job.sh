@@ -1,0 +1,53 @@
+#!/usr/bin/env bash
+# The agent's main job: set up torch, build, start explorer-server, train at D0 for a bounded
+# few minutes, evaluate the checkpoint and the three baselines on the same 1000 fixed seeds,
+# and write the Table-4-style summary and the MAR/BHA curves.
+#
+#   agent/scripts/main-job.sh                 # 5 minutes of training, tuned preset
+#   MINUTES=60 PRESET=paper OUT=docs/results/d0-paper agent/scripts/main-job.sh
+#
+# Environment: MINUTES (training budget, default 5), PRESET (paper|tuned, default tuned),
+# LEVEL (d0..d3, default d0), EPISODES (evaluation episodes, default 1000), SEED (default 1),
+# OUT (output directory, default out/agent-<level>-<preset>), PORT (default 50071),
+# EXTRA (more `train` flags, e.g. "--belief off").
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+
+MINUTES="${MINUTES:-5}"
+PRESET="${PRESET:-tuned}"
+LEVEL="${LEVEL:-d0}"
+EPISODES="${EPISODES:-1000}"
+SEED="${SEED:-1}"
+PORT="${PORT:-50071}"
+OUT="${OUT:-out/agent-$LEVEL-$PRESET}"
+EXTRA="${EXTRA:-}"
+
+scripts/setup-torch.sh
+eval "$(scripts/setup-torch.sh --env)"
+cargo build --release -p explorer-server -p explorer-agent
+BIN="$CARGO_TARGET_DIR/release"
+
+"$BIN/explorer-server" serve --addr "127.0.0.1:$PORT" &
+server=$!
+trap 'kill -INT "$server" 2>/dev/null || true; wait "$server" 2>/dev/null || true' EXIT
+for _ in $(seq 1 50); do
+    (exec 3<>"/dev/tcp/127.0.0.1/$PORT") 2>/dev/null && break
+    sleep 0.2
+done
+
+mkdir -p "$OUT"
+agent=("$BIN/explorer-agent")
+server_flag=(--server "127.0.0.1:$PORT" --level "$LEVEL")
+# shellcheck disable=SC2086
+"${agent[@]}" train "${server_flag[@]}" --preset "$PRESET" --seed "$SEED" \
+    --minutes "$MINUTES" --run-dir "$OUT/run" $EXTRA
+evals=()
+for policy in random lawnmower oracle; do
+    "${agent[@]}" eval "${server_flag[@]}" --policy "$policy" --episodes "$EPISODES" --out "$OUT/eval"
+    evals+=(--eval "$OUT/eval/$policy-$LEVEL.json")
+done
+"${agent[@]}" eval "${server_flag[@]}" --checkpoint "$OUT/run" --name "trained-$LEVEL" \
+    --episodes "$EPISODES" --out "$OUT/eval"
+evals+=(--eval "$OUT/eval/trained-$LEVEL.json")
+"${agent[@]}" report --run "$OUT/run" "${evals[@]}" --out "$OUT"
+cat "$OUT/table4.md"

@@ -1,0 +1,152 @@
+//! Online filtering for acting: the recognition LSTM stepped once per observation for many
+//! parallel episodes, each with its own recurrent state, producing the state DDPG acts on.
+
+use anyhow::Result;
+use tch::nn::LSTMState;
+use tch::{Kind, Tensor};
+
+use super::memory::{SequenceMemory, SequenceRecorder};
+use super::BeliefModel;
+use crate::config::{AgentConfig, DdpgInput, OBS_DIM};
+
+/// What the agent perceives at one step of one episode (never the privileged truth).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Percept {
+    /// The observation vector of Eq. 20.
+    pub obs: [f32; 9],
+    /// Whether the radar holds a track.
+    pub tracked: bool,
+    /// The reward that came with this observation (R_{t−1}); 0 after a reset.
+    pub reward: f32,
+    /// Whether this is the first observation of an episode (after a reset).
+    pub first: bool,
+}
+
+/// Per-slot filtering state for `slots` parallel episodes.
+#[derive(Debug)]
+pub struct BeliefFilter {
+    /// `([layers, slots, hidden], same)`; `None` with the belief off.
+    state: Option<LSTMState>,
+    post_mean: Tensor,
+    post_logvar: Tensor,
+    prev_action: Vec<[f32; 2]>,
+    step: Vec<usize>,
+    input: Option<DdpgInput>,
+}
+
+impl BeliefFilter {
+    /// A filter for `slots` episodes; `model` is `None` with the belief off.
+    pub fn new(cfg: &AgentConfig, model: Option<&BeliefModel>, slots: usize) -> BeliefFilter {
+        let n = slots as i64;
+        let zeros = Tensor::zeros([n, cfg.latent_dim], (Kind::Float, tch::Device::Cpu));
+        BeliefFilter {
+            state: model.map(|m| m.zero_state(n)),
+            post_mean: zeros.shallow_clone(),
+            post_logvar: zeros.copy(),
+            prev_action: vec![[0.0; 2]; slots],
+            step: vec![0; slots],
+            input: model.map(|_| cfg.ddpg_input),
+        }
+    }
+
+    /// Remembers the action sent for `slot` (the A_{t−1} of its next recognition input).
+    pub fn set_action(&mut self, slot: usize, action: [f32; 2]) {
+        self.prev_action[slot] = action;
+    }
+
+    /// The posterior mean of every slot, `[slots, d]`.
+    pub fn posterior_mean(&self) -> &Tensor {
+        &self.post_mean
+    }
+
+    /// Takes the percepts of `slots` (one each), updates their beliefs and returns their DDPG
+    /// states `[k, state_dim]`. With `record`, the steps also go into the sequence memory.
+    pub fn observe(
+        &mut self,
+        model: Option<&BeliefModel>,
+        slots: &[usize],
+        percepts: &[Percept],
+        mut record: Option<(&mut SequenceRecorder, &mut SequenceMemory)>,
+    ) -> Result<Tensor> {
+        assert_eq!(slots.len(), percepts.len());
+        let k = slots.len() as i64;
+        for (&s, p) in slots.iter().zip(percepts) {
+            if p.first {
+                self.step[s] = 0;
+                self.prev_action[s] = [0.0; 2];
+            }
+        }
+        let obs: Vec<f32> = percepts.iter().flat_map(|p| p.obs).collect();
+        // The values came over the wire (checked finite by the env); the fallible ops turn a
+        // shape mismatch into an error instead of a panic.
+        let obs = Tensor::f_from_slice(&obs)?.f_view([k, OBS_DIM])?;
+        let flag: Vec<f32> = percepts
+            .iter()
+            .map(|p| f32::from(u8::from(p.tracked)))
+            .collect();
+        let flag = Tensor::f_from_slice(&flag)?.f_view([k, 1])?;
+        let (Some(model), Some(input), Some(state)) = (model, self.input, self.state.as_mut())
+        else {
+            for &s in slots {
+                self.step[s] += 1;
+            }
+            return Ok(obs);
+        };
+        tch::no_grad(|| {
+            let idx = Tensor::from_slice(&slots.iter().map(|&s| s as i64).collect::<Vec<_>>());
+            let keep: Vec<f32> = percepts
+                .iter()
+                .map(|p| if p.first { 0.0 } else { 1.0 })
+                .collect();
+            let keep = Tensor::from_slice(&keep);
+            let LSTMState((h_all, c_all)) = state;
+            let h = h_all.index_select(1, &idx) * keep.view([1, k, 1]);
+            let c = c_all.index_select(1, &idx) * keep.view([1, k, 1]);
+            let pre_mean = self.post_mean.index_select(0, &idx) * keep.view([k, 1]);
+            let pre_logvar = self.post_logvar.index_select(0, &idx) * keep.view([k, 1]);
+            let prev_a: Vec<f32> = slots.iter().flat_map(|&s| self.prev_action[s]).collect();
+            let prev_a = Tensor::from_slice(&prev_a).view([k, 2]);
+            let prev_r: Vec<f32> = percepts
+                .iter()
+                .map(|p| if p.first { 0.0 } else { p.reward })
+                .collect();
+            let prev_r = Tensor::f_from_slice(&prev_r)?.f_view([k, 1])?;
+            if let Some((rec, mem)) = record.as_mut() {
+                for (j, (&s, p)) in slots.iter().zip(percepts).enumerate() {
+                    let j = j as i64;
+                    rec.record(
+                        mem,
+                        s,
+                        self.step[s],
+                        (
+                            &p.obs,
+                            f32::from(u8::from(p.tracked)),
+                            self.prev_action[s],
+                            if p.first { 0.0 } else { p.reward },
+                        ),
+                        || (h.select(1, j).copy(), c.select(1, j).copy()),
+                        || (pre_mean.get(j), pre_logvar.get(j)),
+                    );
+                }
+            }
+            let x = model
+                .recognition_input(&obs, &flag, &prev_a, &prev_r)
+                .unsqueeze(1);
+            let (q, LSTMState((h2, c2))) = model.posterior(&x, &LSTMState((h, c)));
+            let _ = h_all.index_copy_(1, &idx, &h2);
+            let _ = c_all.index_copy_(1, &idx, &c2);
+            let mean = q.mean.squeeze_dim(1);
+            let _ = self.post_mean.index_copy_(0, &idx, &mean);
+            let _ = self
+                .post_logvar
+                .index_copy_(0, &idx, &q.logvar.squeeze_dim(1));
+            for &s in slots {
+                self.step[s] += 1;
+            }
+            Ok(match input {
+                DdpgInput::Belief => mean,
+                DdpgInput::ObservationAndBelief => Tensor::f_cat(&[&obs, &flag, &mean], 1)?,
+            })
+        })
+    }
+}

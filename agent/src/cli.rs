@@ -1,0 +1,320 @@
+//! The `explorer-agent` command line: raw flags (clap) → validated settings → run.
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Parser, Subcommand};
+use explorer_proto::v1 as pb;
+use explorer_server::sim::policy::PolicyKind;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+use std::time::Duration;
+
+use crate::config::{AgentConfig, BeliefInputs, Preset};
+use crate::env::{EpisodeSpec, DEFAULT_SERVER};
+use crate::eval::{evaluate, EvalPolicy, EvalSettings};
+use crate::report::{report, ReportSettings};
+use crate::train::{level_name, train, TrainSettings};
+
+/// The paper's DDPG with a variational belief model, trained and evaluated through
+/// explorer-server over gRPC.
+#[derive(Debug, Parser)]
+#[command(name = "explorer-agent", version)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Train at a level; writes metrics and resumable checkpoints into --run-dir.
+    Train(TrainArgs),
+    /// Evaluate a checkpoint or a baseline on the fixed evaluation seeds.
+    Eval(EvalArgs),
+    /// Draw MAR and BHA curves (PNG) and write the Table-4-style summary (Markdown).
+    Report(ReportArgs),
+}
+
+#[derive(Debug, Args)]
+struct ServerArgs {
+    /// The server's address.
+    #[arg(long, env = "EXPLORER_SERVER", default_value = DEFAULT_SERVER)]
+    server: String,
+    /// Level: d0, d1, d2 or d3.
+    #[arg(long, default_value = "d0")]
+    level: String,
+    /// Rule set: paper or physical.
+    #[arg(long, default_value = "paper")]
+    rule_set: String,
+    /// Step limit instead of the level's (for smoke runs; reports name it).
+    #[arg(long)]
+    step_limit: Option<u32>,
+    /// Torch intra-op threads.
+    #[arg(long, default_value_t = 1)]
+    threads: i32,
+}
+
+#[derive(Debug, Args)]
+struct TrainArgs {
+    #[command(flatten)]
+    server: ServerArgs,
+    /// Hyper-parameter preset: paper (Table 2) or tuned.
+    #[arg(long, default_value = "paper")]
+    preset: String,
+    /// The belief model: on, or off (DDPG acts on the raw observation vector).
+    #[arg(long, default_value = "on")]
+    belief: String,
+    /// What the recognition network conditions on: oar (O, A, R) or oa (O, A).
+    #[arg(long)]
+    belief_inputs: Option<String>,
+    /// Fraction of each DDPG batch imagined with the generative model (needs ddpg_input =
+    /// belief, i.e. the paper preset).
+    #[arg(long)]
+    imagined_fraction: Option<f64>,
+    /// Episodes stepped in parallel.
+    #[arg(long)]
+    parallel: Option<usize>,
+    /// Run directory (metrics, checkpoints).
+    #[arg(long)]
+    run_dir: PathBuf,
+    /// Seed of torch and of the training episodes.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Stop after this many minutes of training.
+    #[arg(long)]
+    minutes: Option<f64>,
+    /// Stop after this many finished episodes.
+    #[arg(long)]
+    episodes: Option<u64>,
+    /// Stop after this many env steps.
+    #[arg(long)]
+    steps: Option<u64>,
+    /// Minutes between checkpoints.
+    #[arg(long, default_value_t = 5.0)]
+    checkpoint_minutes: f64,
+    /// Seconds between progress lines.
+    #[arg(long, default_value_t = 10.0)]
+    progress_seconds: f64,
+    /// Continue from the run directory's latest checkpoint.
+    #[arg(long)]
+    resume: bool,
+    /// No progress lines on stderr.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[derive(Debug, Args)]
+struct EvalArgs {
+    #[command(flatten)]
+    server: ServerArgs,
+    /// A checkpoint directory, or a run directory (its latest checkpoint).
+    #[arg(long, conflicts_with = "policy")]
+    checkpoint: Option<PathBuf>,
+    /// A baseline: random, lawnmower or oracle.
+    #[arg(long)]
+    policy: Option<String>,
+    /// Evaluation episodes (seeds 2^63 + i, i < episodes).
+    #[arg(long, default_value_t = 1000)]
+    episodes: u64,
+    /// Episodes stepped in parallel.
+    #[arg(long, default_value_t = 64)]
+    parallel: usize,
+    /// Output directory.
+    #[arg(long, default_value = "results")]
+    out: PathBuf,
+    /// Base name of the output files (default: the policy or run name and the level).
+    #[arg(long)]
+    name: Option<String>,
+}
+
+#[derive(Debug, Args)]
+struct ReportArgs {
+    /// A training run directory (repeatable).
+    #[arg(long = "run")]
+    runs: Vec<PathBuf>,
+    /// An evaluation summary JSON (repeatable).
+    #[arg(long = "eval")]
+    evals: Vec<PathBuf>,
+    /// Output directory.
+    #[arg(long, default_value = "results")]
+    out: PathBuf,
+}
+
+fn spec(a: &ServerArgs) -> Result<EpisodeSpec> {
+    let level = match a.level.to_ascii_lowercase().as_str() {
+        "d0" => pb::Level::D0,
+        "d1" => pb::Level::D1,
+        "d2" => pb::Level::D2,
+        "d3" => pb::Level::D3,
+        other => bail!("--level `{other}`: allowed d0, d1, d2 or d3"),
+    };
+    let rule_set = match a.rule_set.as_str() {
+        "paper" => pb::RuleSet::Paper,
+        "physical" => pb::RuleSet::Physical,
+        other => bail!("--rule-set `{other}`: allowed paper or physical"),
+    };
+    if !(1..=64).contains(&a.threads) {
+        bail!("--threads {}: allowed 1 to 64", a.threads);
+    }
+    if a.step_limit == Some(0) {
+        bail!("--step-limit 0: must be at least 1");
+    }
+    tch::set_num_threads(a.threads);
+    Ok(EpisodeSpec {
+        level,
+        rule_set,
+        step_limit: a.step_limit,
+    })
+}
+
+fn minutes(flag: &str, m: f64) -> Result<Duration> {
+    if !(m.is_finite() && m > 0.0) {
+        bail!("{flag} {m}: must be a number of minutes > 0");
+    }
+    Ok(Duration::from_secs_f64(m * 60.0))
+}
+
+fn train_settings(a: TrainArgs) -> Result<TrainSettings> {
+    let spec = spec(&a.server)?;
+    let preset: Preset = a
+        .preset
+        .parse()
+        .map_err(anyhow::Error::msg)
+        .context("--preset")?;
+    let mut cfg = AgentConfig::preset(preset);
+    cfg.belief = match a.belief.as_str() {
+        "on" => true,
+        "off" => false,
+        other => bail!("--belief `{other}`: allowed on or off"),
+    };
+    if let Some(b) = &a.belief_inputs {
+        let inputs: BeliefInputs = b
+            .parse()
+            .map_err(anyhow::Error::msg)
+            .context("--belief-inputs")?;
+        cfg.belief_inputs = inputs;
+    }
+    if let Some(f) = a.imagined_fraction {
+        cfg.imagined_fraction = f;
+    }
+    if let Some(p) = a.parallel {
+        cfg.parallel_episodes = p;
+    }
+    cfg.validate()
+        .map_err(anyhow::Error::msg)
+        .context("configuration")?;
+    Ok(TrainSettings {
+        server: a.server.server,
+        spec,
+        cfg,
+        run_dir: a.run_dir,
+        seed: a.seed,
+        max_time: a.minutes.map(|m| minutes("--minutes", m)).transpose()?,
+        max_episodes: a.episodes,
+        max_steps: a.steps,
+        checkpoint_every: minutes("--checkpoint-minutes", a.checkpoint_minutes)?,
+        progress_every: Duration::from_secs_f64(a.progress_seconds.max(0.0)),
+        resume: a.resume,
+        verbose: !a.quiet,
+    })
+}
+
+fn eval_settings(a: EvalArgs) -> Result<EvalSettings> {
+    let spec = spec(&a.server)?;
+    let policy = match (&a.checkpoint, &a.policy) {
+        (Some(c), None) => EvalPolicy::Checkpoint(c.clone()),
+        (None, Some(p)) => {
+            EvalPolicy::Baseline(p.parse::<PolicyKind>().map_err(anyhow::Error::msg)?)
+        }
+        _ => bail!("give exactly one of --checkpoint PATH or --policy random|lawnmower|oracle"),
+    };
+    if a.episodes == 0 || a.parallel == 0 {
+        bail!("--episodes and --parallel must be at least 1");
+    }
+    let level = level_name(spec.level).to_lowercase();
+    let name = a.name.unwrap_or_else(|| match &policy {
+        EvalPolicy::Baseline(k) => format!("{k}-{level}"),
+        EvalPolicy::Checkpoint(p) => format!(
+            "{}-{level}",
+            p.file_name()
+                .map_or_else(|| "checkpoint".into(), |n| n.to_string_lossy().into_owned())
+        ),
+    });
+    Ok(EvalSettings {
+        server: a.server.server,
+        spec,
+        policy,
+        episodes: a.episodes,
+        parallel: a.parallel,
+        name,
+        out_dir: a.out,
+    })
+}
+
+fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Train(a) => {
+            let s = train_settings(a)?;
+            let stop = Arc::new(AtomicBool::new(false));
+            crate::train::stop_on_ctrl_c(stop.clone());
+            let summary = train(&s, stop)?;
+            println!(
+                "trained {} episodes, {} env steps in {:.1} min ({}): {:.0} env steps/s, \
+                 {:.1} DDPG updates/s, {:.2} ELBO updates/s; checkpoint {}",
+                summary.progress.episodes_finished,
+                summary.progress.env_steps,
+                summary.progress.train_seconds / 60.0,
+                summary.stopped_by,
+                summary.env_steps_per_s,
+                summary.updates_per_s,
+                summary.belief_updates_per_s,
+                summary.checkpoint.display()
+            );
+        }
+        Command::Eval(a) => {
+            let s = eval_settings(a)?;
+            let e = evaluate(&s)?;
+            println!(
+                "{} at {} ({} episodes): WR {:.2} %  PMC {:.2} %  MAR {:.3}  BHA {:.3}  \
+                 length {:.1}  {:.1} s → {}/{}.json",
+                s.name,
+                e.level,
+                e.episodes,
+                e.wr,
+                e.pmc,
+                e.mar,
+                e.bha,
+                e.mean_length,
+                e.seconds,
+                s.out_dir.display(),
+                s.name
+            );
+        }
+        Command::Report(a) => {
+            if a.runs.is_empty() && a.evals.is_empty() {
+                bail!("nothing to report: give --run DIR and/or --eval FILE");
+            }
+            let files = report(&ReportSettings {
+                runs: a.runs,
+                evals: a.evals,
+                out_dir: a.out,
+            })?;
+            for f in files {
+                println!("{}", f.display());
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Parses the command line and runs it; errors print with their causes and exit 2.
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("explorer-agent: error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}

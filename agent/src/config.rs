@@ -1,0 +1,413 @@
+//! Every hyper-parameter of the agent in one struct, with the paper's values (Table 2) as the
+//! `paper` preset and a `tuned` preset beside it (AGENT.md: better presets beside it, never in
+//! place of it).
+
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::str::FromStr;
+
+/// The named presets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Preset {
+    /// Table 2 of the paper, everything it leaves open filled in as stated per field.
+    Paper,
+    /// Tuned for a bounded CPU budget (minutes, not hours): see [`AgentConfig::tuned`].
+    Tuned,
+}
+
+impl FromStr for Preset {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "paper" => Ok(Preset::Paper),
+            "tuned" => Ok(Preset::Tuned),
+            other => Err(format!("unknown preset `{other}`: allowed paper or tuned")),
+        }
+    }
+}
+
+impl fmt::Display for Preset {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Preset::Paper => "paper",
+            Preset::Tuned => "tuned",
+        })
+    }
+}
+
+/// What the recognition network conditions on (AGENT.md Sec. 1: `--belief-inputs`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum BeliefInputs {
+    /// [O_t, target_tracked, A_{t−1}, R_{t−1}]: the paper's recognition network. The reward is
+    /// computed from the true distance, so this channel carries range information.
+    Oar,
+    /// [O_t, target_tracked, A_{t−1}]: no reward input, to show what the reward channel is worth.
+    /// The ELBO still reconstructs R (the generative model is unchanged), so rewards shape the
+    /// belief during training only, never at acting time.
+    Oa,
+}
+
+impl FromStr for BeliefInputs {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.to_ascii_lowercase().as_str() {
+            "oar" | "o,a,r" => Ok(BeliefInputs::Oar),
+            "oa" | "o,a" => Ok(BeliefInputs::Oa),
+            other => Err(format!(
+                "unknown belief inputs `{other}`: allowed oar (O, A, R) or oa (O, A)"
+            )),
+        }
+    }
+}
+
+impl fmt::Display for BeliefInputs {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            BeliefInputs::Oar => "oar",
+            BeliefInputs::Oa => "oa",
+        })
+    }
+}
+
+/// What DDPG acts on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DdpgInput {
+    /// The posterior mean of S_t (9 values): the paper's actor 9 → 300 → 2.
+    Belief,
+    /// The observation vector, the `target_tracked` flag and the posterior mean (19 values):
+    /// the radar track reaches the actor undiluted while the belief adds what memory knows.
+    ObservationAndBelief,
+}
+
+/// Every hyper-parameter of the agent. Sizes are in units, rates are per update, counts of
+/// steps are env steps (transitions) summed over the episodes that run in parallel.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AgentConfig {
+    /// The preset these values started from (for reports).
+    pub preset: Preset,
+
+    // --- Belief model (Sec. IV-B, Eq. 16–19, Table 2) ---
+    /// Whether the belief model runs at all; `false` is the ablation `--belief off`, where
+    /// DDPG acts on the raw 9-vector of Eq. 20. Default true.
+    pub belief: bool,
+    /// What the recognition network conditions on. Default (O, A, R) as in the paper.
+    pub belief_inputs: BeliefInputs,
+    /// Dimension of the latent S_t (the state dimension of Eq. 15). Default 9.
+    pub latent_dim: i64,
+    /// Hidden units of the generative nets (transition, emission, reward). Default 300.
+    pub generative_hidden: i64,
+    /// Whether the transition mean is S_{t−1} + f(S_{t−1}, A) instead of f(S_{t−1}, A). The
+    /// paper's Eq. 16 is the plain form (false); the residual form suits a latent that is mostly
+    /// static (the station does not move).
+    pub transition_residual: bool,
+    /// Units of each recognition LSTM layer. Default 256.
+    pub lstm_hidden: i64,
+    /// Recognition LSTM layers. Default 2.
+    pub lstm_layers: i64,
+    /// AdaDelta learning rate of the belief model (Table 2: 5e-5).
+    pub belief_lr: f64,
+    /// AdaDelta decay ρ of the running averages. Default 0.95 (Zeiler 2012, TensorFlow).
+    pub adadelta_rho: f64,
+    /// AdaDelta ε. Paper preset 1e-8 (TensorFlow 1.7's default, the authors' framework).
+    pub adadelta_eps: f64,
+    /// Sequences (BPTT windows) per ELBO update (Table 2: batch 128).
+    pub belief_batch: usize,
+    /// Truncated back-propagation window, steps: episodes are cut into aligned chunks of this
+    /// length, each replayed from the LSTM state it had at acting time.
+    pub bptt_window: usize,
+    /// Env steps collected per ELBO update (after `belief_learning_starts`).
+    pub belief_update_every: usize,
+    /// Env steps stored before the first ELBO update.
+    pub belief_learning_starts: usize,
+    /// Capacity of the sequence memory, steps (rounded down to whole windows).
+    pub sequence_capacity: usize,
+    /// Log-variances of every Gaussian are clamped to [−this, this] for numerical safety.
+    pub logvar_bound: f64,
+    /// Global gradient-norm clip of an ELBO update; 0 = none.
+    pub belief_grad_clip: f64,
+
+    // --- DDPG (Sec. IV-A, Eq. 12–14, Table 2) ---
+    /// What the actor and critic see (ignored with `belief = false`: then the raw 9-vector).
+    pub ddpg_input: DdpgInput,
+    /// Hidden units of the actor (9 → 300 → 2). Default 300.
+    pub actor_hidden: i64,
+    /// Hidden units of the critic (11 → 300 → 1). Default 300.
+    pub critic_hidden: i64,
+    /// Adam learning rate of the actor (Table 2: 3e-5).
+    pub actor_lr: f64,
+    /// Adam learning rate of the critic (Table 2: 3e-5).
+    pub critic_lr: f64,
+    /// Adam β₁. Default 0.9.
+    pub adam_beta1: f64,
+    /// Adam β₂. Default 0.999.
+    pub adam_beta2: f64,
+    /// Adam ε. Default 1e-8.
+    pub adam_eps: f64,
+    /// Discount γ (Table 2: 0.9).
+    pub gamma: f64,
+    /// Soft-update factor σ of Eq. 12 (Table 2: 5e-3).
+    pub soft_update: f64,
+    /// Replay memory, transitions (Table 2: 3e5).
+    pub replay_capacity: usize,
+    /// Transitions per DDPG update (Table 2: 128).
+    pub batch_size: usize,
+    /// Transitions collected (uniform random actions) before the first DDPG update.
+    pub learning_starts: usize,
+    /// DDPG updates per collected transition (the replay ratio).
+    pub updates_per_step: f64,
+    /// Rewards are multiplied by this before they enter the critic's target (1 = Eq. 14 as is).
+    pub reward_scale: f64,
+    /// Standard deviation of the Gaussian exploration noise at the start, per action component.
+    pub noise_start: f64,
+    /// Standard deviation after the decay.
+    pub noise_end: f64,
+    /// Env steps over which the noise decays linearly from `noise_start` to `noise_end`.
+    pub noise_decay_steps: usize,
+    /// Fraction of each DDPG batch replaced by transitions imagined with the learned
+    /// generative model (Sec. VII); needs `ddpg_input = belief`. Paper preset 0 (off).
+    pub imagined_fraction: f64,
+
+    // --- Data collection ---
+    /// Episodes stepped in parallel through StepBatch.
+    pub parallel_episodes: usize,
+}
+
+impl AgentConfig {
+    /// The paper's configuration (Table 2). Where the paper is silent: ReLU hidden layers,
+    /// a 32-step BPTT window, one ELBO update per 64 env steps, Gaussian noise 0.5 → 0.05 over
+    /// 400 000 steps (1000 D0 episodes), 5000 random steps before learning, one DDPG update
+    /// per env step.
+    pub fn paper() -> AgentConfig {
+        AgentConfig {
+            preset: Preset::Paper,
+            belief: true,
+            belief_inputs: BeliefInputs::Oar,
+            latent_dim: 9,
+            generative_hidden: 300,
+            transition_residual: false,
+            lstm_hidden: 256,
+            lstm_layers: 2,
+            belief_lr: 5e-5,
+            adadelta_rho: 0.95,
+            adadelta_eps: 1e-8,
+            belief_batch: 128,
+            bptt_window: 32,
+            belief_update_every: 64,
+            belief_learning_starts: 5_000,
+            sequence_capacity: 300_000,
+            logvar_bound: 10.0,
+            belief_grad_clip: 0.0,
+            ddpg_input: DdpgInput::Belief,
+            actor_hidden: 300,
+            critic_hidden: 300,
+            actor_lr: 3e-5,
+            critic_lr: 3e-5,
+            adam_beta1: 0.9,
+            adam_beta2: 0.999,
+            adam_eps: 1e-8,
+            gamma: 0.9,
+            soft_update: 5e-3,
+            replay_capacity: 300_000,
+            batch_size: 128,
+            learning_starts: 5_000,
+            updates_per_step: 1.0,
+            reward_scale: 1.0,
+            noise_start: 0.5,
+            noise_end: 0.05,
+            noise_decay_steps: 400_000,
+            imagined_fraction: 0.0,
+            parallel_episodes: 32,
+        }
+    }
+
+    /// Tuned for minutes of CPU: the paper's learning rates (3e-5 with Adam; 5e-5 with
+    /// AdaDelta, whose first steps are lr·√ε ≈ 5e-9, so the paper's belief barely moves)
+    /// are raised to the usual DDPG values and AdaDelta's own lr = 1; the LSTM is narrower
+    /// (64 units) so an ELBO update costs milliseconds; the actor sees the observation beside
+    /// the belief; the transition is residual; rewards are scaled by 0.1 so the +100 of a
+    /// collision does not swamp the critic; updates happen at a replay ratio of 0.5.
+    pub fn tuned() -> AgentConfig {
+        AgentConfig {
+            preset: Preset::Tuned,
+            transition_residual: true,
+            lstm_hidden: 64,
+            belief_lr: 1.0,
+            adadelta_eps: 1e-6,
+            belief_batch: 32,
+            bptt_window: 16,
+            belief_update_every: 32,
+            belief_learning_starts: 2_000,
+            belief_grad_clip: 10.0,
+            ddpg_input: DdpgInput::ObservationAndBelief,
+            actor_hidden: 256,
+            critic_hidden: 256,
+            actor_lr: 1e-4,
+            critic_lr: 1e-3,
+            gamma: 0.95,
+            replay_capacity: 200_000,
+            learning_starts: 2_000,
+            updates_per_step: 0.5,
+            reward_scale: 0.1,
+            noise_start: 0.4,
+            noise_end: 0.05,
+            noise_decay_steps: 150_000,
+            ..AgentConfig::paper()
+        }
+    }
+
+    /// The configuration of a preset.
+    pub fn preset(p: Preset) -> AgentConfig {
+        match p {
+            Preset::Paper => AgentConfig::paper(),
+            Preset::Tuned => AgentConfig::tuned(),
+        }
+    }
+
+    /// Width of the recognition input: O (9), the flag, A_{t−1} (2) and, with (O, A, R),
+    /// R_{t−1}.
+    pub fn recognition_input_dim(&self) -> i64 {
+        match self.belief_inputs {
+            BeliefInputs::Oar => 13,
+            BeliefInputs::Oa => 12,
+        }
+    }
+
+    /// Width of the state DDPG acts on.
+    pub fn ddpg_state_dim(&self) -> i64 {
+        if !self.belief {
+            return OBS_DIM;
+        }
+        match self.ddpg_input {
+            DdpgInput::Belief => self.latent_dim,
+            DdpgInput::ObservationAndBelief => OBS_DIM + 1 + self.latent_dim,
+        }
+    }
+
+    /// Checks every value; the message names the field and what is allowed.
+    pub fn validate(&self) -> Result<(), String> {
+        fn positive(name: &str, v: f64) -> Result<(), String> {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(format!("{name} = {v}: must be a finite number > 0"))
+            }
+        }
+        fn unit(name: &str, v: f64) -> Result<(), String> {
+            if (0.0..=1.0).contains(&v) {
+                Ok(())
+            } else {
+                Err(format!("{name} = {v}: must lie in [0, 1]"))
+            }
+        }
+        fn at_least(name: &str, v: i64, min: i64) -> Result<(), String> {
+            if v >= min {
+                Ok(())
+            } else {
+                Err(format!("{name} = {v}: must be at least {min}"))
+            }
+        }
+        at_least("latent_dim", self.latent_dim, 1)?;
+        at_least("generative_hidden", self.generative_hidden, 1)?;
+        at_least("lstm_hidden", self.lstm_hidden, 1)?;
+        at_least("lstm_layers", self.lstm_layers, 1)?;
+        at_least("actor_hidden", self.actor_hidden, 1)?;
+        at_least("critic_hidden", self.critic_hidden, 1)?;
+        at_least("belief_batch", self.belief_batch as i64, 1)?;
+        at_least("bptt_window", self.bptt_window as i64, 1)?;
+        at_least("belief_update_every", self.belief_update_every as i64, 1)?;
+        at_least("batch_size", self.batch_size as i64, 1)?;
+        at_least("parallel_episodes", self.parallel_episodes as i64, 1)?;
+        at_least(
+            "replay_capacity",
+            self.replay_capacity as i64,
+            self.batch_size as i64,
+        )?;
+        at_least(
+            "sequence_capacity",
+            self.sequence_capacity as i64,
+            self.bptt_window as i64,
+        )?;
+        positive("belief_lr", self.belief_lr)?;
+        unit("adadelta_rho", self.adadelta_rho)?;
+        positive("adadelta_eps", self.adadelta_eps)?;
+        positive("logvar_bound", self.logvar_bound)?;
+        if !(self.belief_grad_clip >= 0.0 && self.belief_grad_clip.is_finite()) {
+            return Err(format!(
+                "belief_grad_clip = {}: must be ≥ 0 (0 = no clipping)",
+                self.belief_grad_clip
+            ));
+        }
+        positive("actor_lr", self.actor_lr)?;
+        positive("critic_lr", self.critic_lr)?;
+        unit("adam_beta1", self.adam_beta1)?;
+        unit("adam_beta2", self.adam_beta2)?;
+        positive("adam_eps", self.adam_eps)?;
+        unit("gamma", self.gamma)?;
+        unit("soft_update", self.soft_update)?;
+        positive("updates_per_step", self.updates_per_step)?;
+        positive("reward_scale", self.reward_scale)?;
+        if !(self.noise_start >= 0.0 && self.noise_end >= 0.0) {
+            return Err("noise_start and noise_end must be ≥ 0".into());
+        }
+        unit("imagined_fraction", self.imagined_fraction)?;
+        if self.imagined_fraction > 0.0 && (!self.belief || self.ddpg_input != DdpgInput::Belief) {
+            return Err(format!(
+                "imagined_fraction = {}: imagined transitions live in the latent space, so they \
+                 need the belief on and ddpg_input = belief",
+                self.imagined_fraction
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl Default for AgentConfig {
+    /// The `paper` preset.
+    fn default() -> AgentConfig {
+        AgentConfig::paper()
+    }
+}
+
+/// Length of the observation vector of Eq. 20.
+pub const OBS_DIM: i64 = 9;
+/// Length of an action.
+pub const ACTION_DIM: i64 = 2;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_are_valid_and_the_paper_preset_has_table_2() {
+        let p = AgentConfig::paper();
+        p.validate().unwrap();
+        AgentConfig::tuned().validate().unwrap();
+        assert_eq!((p.actor_lr, p.critic_lr, p.gamma), (3e-5, 3e-5, 0.9));
+        assert_eq!(
+            (p.soft_update, p.replay_capacity, p.batch_size),
+            (5e-3, 300_000, 128)
+        );
+        assert_eq!((p.belief_lr, p.belief_batch), (5e-5, 128));
+        assert_eq!(
+            (p.lstm_hidden, p.lstm_layers, p.generative_hidden),
+            (256, 2, 300)
+        );
+        assert_eq!((p.latent_dim, p.ddpg_state_dim()), (9, 9));
+        assert_eq!(p.recognition_input_dim(), 13);
+    }
+
+    #[test]
+    fn imagination_needs_the_latent_state() {
+        let mut c = AgentConfig::tuned();
+        c.imagined_fraction = 0.25;
+        let e = c.validate().unwrap_err();
+        assert!(e.contains("imagined_fraction"), "{e}");
+        c.ddpg_input = DdpgInput::Belief;
+        c.validate().unwrap();
+        c.belief = false;
+        assert!(c.validate().is_err());
+    }
+}

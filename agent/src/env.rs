@@ -1,0 +1,419 @@
+//! The agent's side of the wire: many explorer-server episodes stepped together with one
+//! StepBatch per cycle, and the conversion of what comes back into what the agent may see
+//! ([`Percept`]) and what only the metrics may see (the privileged truth).
+
+use anyhow::{bail, ensure, Context, Result};
+use explorer_proto::v1 as pb;
+use explorer_server::sim::{MapPoint, Observation, Outcome, TrackObservation, Truth};
+use pb::explorer_client::ExplorerClient;
+use std::time::Duration;
+use tonic::transport::{Channel, Endpoint};
+
+use crate::belief::Percept;
+
+/// The default server address (explorer-server's default listen address).
+pub const DEFAULT_SERVER: &str = "http://127.0.0.1:50051";
+
+/// Connects to the server at `addr` ("http://host:port" or "host:port").
+pub async fn connect(addr: &str) -> Result<ExplorerClient<Channel>> {
+    let uri = if addr.contains("://") {
+        addr.to_owned()
+    } else {
+        format!("http://{addr}")
+    };
+    let channel = Endpoint::from_shared(uri.clone())
+        .with_context(|| format!("`{addr}` is not a server address"))?
+        .tcp_nodelay(true)
+        .connect_timeout(Duration::from_secs(10))
+        .connect()
+        .await
+        .with_context(|| format!("connect to {uri}"))?;
+    Ok(ExplorerClient::new(channel)
+        .max_decoding_message_size(64 << 20)
+        .max_encoding_message_size(64 << 20))
+}
+
+/// Which episodes to create.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EpisodeSpec {
+    /// The level (D0..D3).
+    pub level: pb::Level,
+    /// The rule set.
+    pub rule_set: pb::RuleSet,
+    /// A step limit other than the level's (short episodes for tests and smoke runs).
+    pub step_limit: Option<u32>,
+}
+
+/// One step (or reset) of one episode, split into the agent's view and the metrics' view.
+#[derive(Debug, Clone)]
+pub struct Sensed {
+    /// What the learning agent sees.
+    pub percept: Percept,
+    /// The structured observation, for the client-side baselines (`None` when the env asks
+    /// the server for vectors only).
+    pub observation: Option<Observation>,
+    /// The privileged truth (training episodes and evaluation episodes are created with it
+    /// for BHA and the oracle; the learning agent never reads it).
+    pub truth: Option<Truth>,
+    /// The reward of the step (0 after a reset).
+    pub reward: f64,
+    /// The radar detected the target on this step.
+    pub detected: bool,
+    /// Set when the episode ended on this step.
+    pub outcome: Option<Outcome>,
+    /// Terminated (destroyed or located), as opposed to truncated.
+    pub terminated: bool,
+}
+
+fn outcome(o: i32) -> Result<Option<Outcome>> {
+    Ok(match pb::Outcome::try_from(o) {
+        Ok(pb::Outcome::Unspecified) => None,
+        Ok(pb::Outcome::Destroyed) => Some(Outcome::Destroyed),
+        Ok(pb::Outcome::Located) => Some(Outcome::Located),
+        Ok(pb::Outcome::Timeout) => Some(Outcome::Timeout),
+        Err(_) => bail!("the server sent an unknown outcome {o}"),
+    })
+}
+
+fn finite(v: f64, what: &str) -> Result<f64> {
+    ensure!(v.is_finite(), "the server sent a non-finite {what}: {v}");
+    Ok(v)
+}
+
+fn vec3(v: Option<&pb::Vec3>, what: &str) -> Result<[f64; 3]> {
+    let v = v.with_context(|| format!("the server sent no {what}"))?;
+    Ok([finite(v.x, what)?, finite(v.y, what)?, finite(v.z, what)?])
+}
+
+/// Converts an observation, checking everything the agent will compute with. The structured
+/// part is read when the server sent it (ResultDetail FULL, and every reset).
+fn observation(
+    o: Option<&pb::Observation>,
+    v_max: f64,
+) -> Result<(Option<Observation>, [f32; 9], bool)> {
+    let o = o.context("the server sent no observation")?;
+    ensure!(
+        o.vector.len() == 9,
+        "the server sent an observation vector of {} values, expected 9",
+        o.vector.len()
+    );
+    let mut vector = [0f32; 9];
+    for (dst, &v) in vector.iter_mut().zip(&o.vector) {
+        *dst = finite(v, "observation value")? as f32;
+    }
+    let Some(p) = o.position.as_ref() else {
+        return Ok((None, vector, o.target_tracked));
+    };
+    let track = match (&o.track, o.target_tracked) {
+        (Some(t), true) => {
+            let d = t
+                .displacement
+                .as_ref()
+                .context("the server sent a track without displacement")?;
+            Some(TrackObservation {
+                displacement: [
+                    finite(d.dx, "track dx")?,
+                    finite(d.dy, "track dy")?,
+                    finite(d.dh, "track dh")?,
+                ],
+                relative_velocity: vec3(t.relative_velocity.as_ref(), "relative velocity")?,
+                zeta: finite(t.zeta, "track ζ")?,
+            })
+        }
+        (None, false) => None,
+        _ => bail!("the server's target_tracked flag disagrees with its track field"),
+    };
+    let structured = Observation {
+        position: MapPoint {
+            x: finite(p.x, "x")?,
+            y: finite(p.y, "y")?,
+            h: finite(p.h, "h")?,
+        },
+        velocity: vec3(o.velocity.as_ref(), "velocity")?,
+        track,
+        v_max,
+    };
+    Ok((Some(structured), vector, o.target_tracked))
+}
+
+fn truth(info: &pb::StepInfo) -> Result<Option<Truth>> {
+    let Some(t) = &info.truth else {
+        return Ok(None);
+    };
+    let d = t
+        .displacement
+        .as_ref()
+        .context("truth without displacement")?;
+    Ok(Some(Truth {
+        displacement: [d.dx, d.dy, d.dh],
+        line_of_sight: vec3(t.line_of_sight.as_ref(), "line of sight")?,
+        distance: finite(t.distance, "true distance")?,
+        behaviour_angle: t.behaviour_angle.unwrap_or(f64::NAN),
+    }))
+}
+
+fn sensed_reset(r: Option<&pb::ResetResult>, v_max: f64) -> Result<Sensed> {
+    let r = r.context("the server sent no reset result")?;
+    let info = r.info.as_ref().context("the server sent no info")?;
+    let (structured, obs, tracked) = observation(r.observation.as_ref(), v_max)?;
+    Ok(Sensed {
+        percept: Percept {
+            obs,
+            tracked,
+            reward: 0.0,
+            first: true,
+        },
+        observation: structured,
+        truth: truth(info)?,
+        reward: 0.0,
+        detected: info.detected,
+        outcome: None,
+        terminated: false,
+    })
+}
+
+fn sensed_step(r: Option<&pb::StepResult>, v_max: f64) -> Result<Sensed> {
+    let r = r.context("the server sent no step result")?;
+    let info = r.info.as_ref().context("the server sent no info")?;
+    let (structured, obs, tracked) = observation(r.observation.as_ref(), v_max)?;
+    let reward = finite(r.reward, "reward")?;
+    let outcome = outcome(r.outcome)?;
+    ensure!(
+        outcome.is_some() == (r.terminated || r.truncated),
+        "the server's outcome disagrees with terminated/truncated"
+    );
+    Ok(Sensed {
+        percept: Percept {
+            obs,
+            tracked,
+            reward: reward as f32,
+            first: false,
+        },
+        observation: structured,
+        truth: truth(info)?,
+        reward,
+        detected: info.detected,
+        outcome,
+        terminated: r.terminated,
+    })
+}
+
+/// `n` episodes on the server, stepped together.
+#[derive(Debug)]
+pub struct BatchEnv {
+    client: ExplorerClient<Channel>,
+    ids: Vec<String>,
+    /// Whether steps return the structured observation (baselines need it) or only the
+    /// vector, the flag and the truth (the learning agent needs no more).
+    structured: bool,
+    /// Step limit of the episodes (for MAR's v_s).
+    pub step_limit: u32,
+    /// V_max of the episodes, km/s.
+    pub v_max: f64,
+}
+
+/// A StepBatch in flight.
+pub type PendingStep = tokio::task::JoinHandle<Result<pb::StepBatchResponse>>;
+
+impl BatchEnv {
+    /// Creates one privileged episode per seed and returns the env with the first percepts.
+    /// With `structured` false, steps ask the server for vectors only (ResultDetail VECTOR).
+    pub async fn create(
+        client: ExplorerClient<Channel>,
+        spec: EpisodeSpec,
+        seeds: &[u64],
+        structured: bool,
+    ) -> Result<(BatchEnv, Vec<Sensed>)> {
+        ensure!(!seeds.is_empty(), "no episodes to create");
+        let mut calls = Vec::with_capacity(seeds.len());
+        for &seed in seeds {
+            let mut c = client.clone();
+            calls.push(tokio::spawn(async move {
+                c.create_episode(pb::CreateEpisodeRequest {
+                    timing: Some(pb::create_episode_request::Timing::Level(spec.level as i32)),
+                    rule_set: spec.rule_set as i32,
+                    overrides: spec.step_limit.map(|n| pb::Parameters {
+                        step_limit: Some(n),
+                        ..Default::default()
+                    }),
+                    seed: Some(seed),
+                    privileged_info: true,
+                })
+                .await
+            }));
+        }
+        let mut ids = Vec::new();
+        let mut first = Vec::new();
+        let (mut step_limit, mut v_max) = (0, 0.0);
+        for call in calls {
+            let reply = call.await?.context("CreateEpisode")?.into_inner();
+            let ep = reply
+                .episode
+                .context("the server sent no episode description")?;
+            let params = ep.parameters.context("the server sent no parameters")?;
+            step_limit = params
+                .step_limit
+                .context("no step_limit in the parameters")?;
+            v_max = params.v_max.context("no v_max in the parameters")?;
+            ids.push(ep.episode_id);
+            first.push(sensed_reset(reply.reset.as_ref(), v_max)?);
+        }
+        Ok((
+            BatchEnv {
+                client,
+                ids,
+                structured,
+                step_limit,
+                v_max,
+            },
+            first,
+        ))
+    }
+
+    /// Number of episodes.
+    pub fn len(&self) -> usize {
+        self.ids.len()
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.ids.is_empty()
+    }
+
+    /// Sends one StepBatch for the episodes in `slots` with their `actions` (no autoreset:
+    /// ended episodes are reset with [`BatchEnv::reset`]); the reply is collected with
+    /// [`BatchEnv::finish_step`], so the caller can compute while the server steps.
+    pub fn start_step(&self, slots: &[usize], actions: &[[f64; 2]]) -> PendingStep {
+        let items = slots
+            .iter()
+            .zip(actions)
+            .map(|(&s, a)| pb::StepBatchItem {
+                episode_id: self.ids[s].clone(),
+                action: a.to_vec(),
+            })
+            .collect();
+        let mut client = self.client.clone();
+        let detail = if self.structured {
+            pb::ResultDetail::Full
+        } else {
+            pb::ResultDetail::Vector
+        };
+        tokio::spawn(async move {
+            Ok(client
+                .step_batch(pb::StepBatchRequest {
+                    items,
+                    auto_reset: pb::AutoReset::Off as i32,
+                    detail: detail as i32,
+                })
+                .await
+                .context("StepBatch")?
+                .into_inner())
+        })
+    }
+
+    /// The results of a StepBatch, in the order of its slots.
+    pub async fn finish_step(&self, pending: PendingStep, n: usize) -> Result<Vec<Sensed>> {
+        let reply = pending.await??;
+        ensure!(
+            reply.results.len() == n,
+            "StepBatch returned {} results for {n} items",
+            reply.results.len()
+        );
+        reply
+            .results
+            .iter()
+            .map(|r| sensed_step(r.result.as_ref(), self.v_max))
+            .collect()
+    }
+
+    /// Resets the episodes in `slots` with the given seeds, concurrently.
+    pub async fn reset(&self, slots: &[usize], seeds: &[u64]) -> Result<Vec<Sensed>> {
+        let mut calls = Vec::with_capacity(slots.len());
+        for (&s, &seed) in slots.iter().zip(seeds) {
+            let mut c = self.client.clone();
+            let id = self.ids[s].clone();
+            calls.push(tokio::spawn(async move {
+                c.reset(pb::ResetRequest {
+                    episode_id: id,
+                    seed: Some(seed),
+                })
+                .await
+            }));
+        }
+        let mut out = Vec::with_capacity(calls.len());
+        for call in calls {
+            let reply = call.await?.context("Reset")?.into_inner();
+            out.push(sensed_reset(reply.reset.as_ref(), self.v_max)?);
+        }
+        Ok(out)
+    }
+
+    /// Closes every episode (best effort: the server also evicts idle episodes).
+    pub async fn close(self) {
+        for id in self.ids {
+            let mut c = self.client.clone();
+            let _ = c
+                .close_episode(pb::CloseEpisodeRequest { episode_id: id })
+                .await;
+        }
+    }
+}
+
+/// Seeds. Training episode `i` of a run with seed `s` gets `derive(s, i)` with the top bit
+/// cleared; evaluation episode `i` gets `2⁶³ + i`: the two sets are disjoint by construction,
+/// and evaluation uses the same list for every policy.
+pub fn train_seed(run_seed: u64, index: u64) -> u64 {
+    explorer_server::sim::derive_seed(run_seed, index) & (u64::MAX >> 1)
+}
+
+/// The seed of evaluation episode `index` (see [`train_seed`]).
+pub fn eval_seed(index: u64) -> u64 {
+    (1u64 << 63) | index
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn training_and_evaluation_seeds_never_meet() {
+        for i in 0..10_000 {
+            assert_eq!(train_seed(7, i) >> 63, 0);
+            assert_eq!(eval_seed(i) >> 63, 1);
+        }
+        assert_ne!(train_seed(7, 1), train_seed(7, 2));
+    }
+
+    #[test]
+    fn malformed_observations_are_errors_not_panics() {
+        let mut o = pb::Observation {
+            vector: vec![0.0; 8],
+            position: Some(pb::MapPoint {
+                x: 0.0,
+                y: 0.0,
+                h: 4.0,
+            }),
+            velocity: Some(pb::Vec3 {
+                x: 0.3,
+                y: 0.0,
+                z: 0.0,
+            }),
+            target_tracked: false,
+            track: None,
+        };
+        assert!(format!("{:#}", observation(Some(&o), 0.3).unwrap_err()).contains("9"));
+        o.vector = vec![0.0; 9];
+        o.vector[4] = f64::NAN;
+        assert!(observation(Some(&o), 0.3).is_err());
+        o.vector[4] = 0.0;
+        o.target_tracked = true;
+        assert!(format!("{:#}", observation(Some(&o), 0.3).unwrap_err()).contains("flag"));
+        o.target_tracked = false;
+        let (s, v, tracked) = observation(Some(&o), 0.3).unwrap();
+        assert!(!tracked && s.unwrap().track.is_none() && v == [0.0; 9]);
+        // A vector-only reply (ResultDetail VECTOR) has no structured part.
+        o.position = None;
+        let (s, _, _) = observation(Some(&o), 0.3).unwrap();
+        assert!(s.is_none());
+    }
+}

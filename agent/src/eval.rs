@@ -1,0 +1,278 @@
+//! `explorer-agent eval`: a trained checkpoint (deterministic actor on the online belief) or
+//! a client-side baseline (`random`, `lawnmower`, `oracle`) on the fixed evaluation seeds,
+//! with WR, PMC, MAR, BHA, episode length and time.
+
+use anyhow::{bail, Context, Result};
+use explorer_server::sim::policy::{Policy, PolicyKind};
+use explorer_server::sim::{derive_seed, Aggregate};
+use serde::{Deserialize, Serialize};
+use std::fs;
+use std::path::PathBuf;
+use std::time::Instant;
+use tch::Device;
+
+use crate::agent::Agent;
+use crate::belief::{BeliefFilter, Percept};
+use crate::checkpoint::{resolve_checkpoint, write_text_atomic};
+use crate::env::{connect, eval_seed, BatchEnv, EpisodeSpec, Sensed};
+use crate::metrics::{EpisodeRecord, EpisodeTracker, JsonlWriter};
+use crate::train::{level_name, machine_description};
+
+/// What to evaluate.
+#[derive(Debug, Clone)]
+pub enum EvalPolicy {
+    /// A checkpoint directory, or a run directory (its latest checkpoint).
+    Checkpoint(PathBuf),
+    /// A baseline of SPEC.md Sec. 12.
+    Baseline(PolicyKind),
+}
+
+/// Validated settings of an evaluation.
+#[derive(Debug, Clone)]
+pub struct EvalSettings {
+    /// Server address.
+    pub server: String,
+    /// Level and rule set.
+    pub spec: EpisodeSpec,
+    /// The policy.
+    pub policy: EvalPolicy,
+    /// Episodes (evaluation seeds 0..episodes).
+    pub episodes: u64,
+    /// Episodes stepped in parallel.
+    pub parallel: usize,
+    /// Name of the result files (`<out>/<name>.json`, `<out>/<name>.episodes.jsonl`).
+    pub name: String,
+    /// Output directory.
+    pub out_dir: PathBuf,
+}
+
+/// The result of an evaluation (the JSON file).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EvalSummary {
+    /// "random", "lawnmower", "oracle" or the checkpoint path.
+    pub policy: String,
+    /// The preset of a checkpoint ("paper", "tuned"), the belief switch and inputs.
+    pub agent: Option<String>,
+    /// "D0".."D3".
+    pub level: String,
+    /// Rule set.
+    pub rule_set: String,
+    /// Episodes.
+    pub episodes: u64,
+    /// Win rate, %.
+    #[serde(with = "crate::metrics::nan_as_null")]
+    pub wr: f64,
+    /// Percentage of mission completion, %.
+    #[serde(with = "crate::metrics::nan_as_null")]
+    pub pmc: f64,
+    /// Mean episode MAR (Eq. 24).
+    #[serde(with = "crate::metrics::nan_as_null")]
+    pub mar: f64,
+    /// Mean episode BHA (q/π).
+    #[serde(with = "crate::metrics::nan_as_null")]
+    pub bha: f64,
+    /// Mean episode length, steps.
+    #[serde(with = "crate::metrics::nan_as_null")]
+    pub mean_length: f64,
+    /// Wall-clock time of the evaluation, s.
+    pub seconds: f64,
+    /// The seeds: evaluation episode i has seed 2⁶³ + i.
+    pub seeds: String,
+    /// The machine.
+    pub machine: String,
+    /// Step limit of the episodes (the level's unless overridden).
+    pub step_limit: u32,
+}
+
+enum Actor {
+    Trained {
+        agent: Box<Agent>,
+        filter: BeliefFilter,
+    },
+    Baseline(Vec<Box<dyn Policy>>, PolicyKind),
+}
+
+impl Actor {
+    fn reset_slot(&mut self, slot: usize, index: u64) {
+        if let Actor::Baseline(p, kind) = self {
+            p[slot] = kind.build(derive_seed(0xBA5E_11E5, index));
+        }
+    }
+
+    /// Takes the percepts of `slots` and returns their actions.
+    fn act(&mut self, slots: &[usize], sensed: &[&Sensed]) -> Result<Vec<[f64; 2]>> {
+        match self {
+            Actor::Trained { agent, filter } => {
+                let percepts: Vec<Percept> = sensed.iter().map(|s| s.percept).collect();
+                let states = filter.observe(agent.belief.as_ref(), slots, &percepts, None)?;
+                let a = agent.ddpg.act(&states);
+                let v = Vec::<f32>::try_from(a.contiguous().view([-1]))?;
+                let out: Vec<[f64; 2]> = v
+                    .chunks(2)
+                    .map(|c| [f64::from(c[0]), f64::from(c[1])])
+                    .collect();
+                for (&slot, a) in slots.iter().zip(&out) {
+                    filter.set_action(slot, [a[0] as f32, a[1] as f32]);
+                }
+                Ok(out)
+            }
+            Actor::Baseline(p, _) => slots
+                .iter()
+                .zip(sensed)
+                .map(|(&slot, s)| {
+                    let truth = p[slot].needs_truth().then_some(s.truth).flatten();
+                    if p[slot].needs_truth() && truth.is_none() {
+                        bail!("the oracle needs the privileged truth and the server sent none");
+                    }
+                    let o = s
+                        .observation
+                        .as_ref()
+                        .context("the server sent no structured observation")?;
+                    Ok(p[slot].act(o, truth.as_ref()))
+                })
+                .collect(),
+        }
+    }
+}
+
+/// Runs the evaluation and writes `<name>.json` and `<name>.episodes.jsonl`.
+pub fn evaluate(s: &EvalSettings) -> Result<EvalSummary> {
+    fs::create_dir_all(&s.out_dir).with_context(|| format!("create {}", s.out_dir.display()))?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()?;
+    let slots = s.parallel.min(s.episodes as usize).max(1);
+    let (mut actor, policy_name, agent_desc) = match &s.policy {
+        EvalPolicy::Checkpoint(path) => {
+            let dir = resolve_checkpoint(path)?;
+            let agent = Agent::load(&dir, Device::Cpu)?;
+            let c = &agent.cfg;
+            let desc = format!(
+                "{} preset, belief {}{}",
+                c.preset,
+                if c.belief { "on" } else { "off" },
+                if c.belief {
+                    format!(" ({})", c.belief_inputs)
+                } else {
+                    String::new()
+                }
+            );
+            let filter = BeliefFilter::new(&agent.cfg, agent.belief.as_ref(), slots);
+            (
+                Actor::Trained {
+                    agent: Box::new(agent),
+                    filter,
+                },
+                dir.display().to_string(),
+                Some(desc),
+            )
+        }
+        EvalPolicy::Baseline(kind) => (
+            Actor::Baseline((0..slots).map(|_| kind.build(0)).collect(), *kind),
+            kind.name().to_owned(),
+            None,
+        ),
+    };
+    let started = Instant::now();
+    let client = rt.block_on(connect(&s.server))?;
+    let first_seeds: Vec<u64> = (0..slots as u64).map(eval_seed).collect();
+    // Baselines steer on the structured observation; the trained agent needs vectors only.
+    let structured = matches!(s.policy, EvalPolicy::Baseline(_));
+    let (env, first) = rt.block_on(BatchEnv::create(client, s.spec, &first_seeds, structured))?;
+    let mut index: Vec<u64> = (0..slots as u64).collect();
+    let mut next_index = slots as u64;
+    let mut trackers: Vec<EpisodeTracker> = first
+        .iter()
+        .zip(&first_seeds)
+        .map(|(f, &seed)| EpisodeTracker::new(env.step_limit, seed, f))
+        .collect();
+    for (slot, &i) in index.iter().enumerate() {
+        actor.reset_slot(slot, i);
+    }
+    let mut current: Vec<Sensed> = first;
+    let mut active: Vec<usize> = (0..slots).collect();
+    let mut records: Vec<EpisodeRecord> = Vec::with_capacity(s.episodes as usize);
+    let mut aggregate = Aggregate::default();
+    while !active.is_empty() {
+        let sensed: Vec<&Sensed> = active.iter().map(|&a| &current[a]).collect();
+        let actions = actor.act(&active, &sensed)?;
+        let pending = {
+            let _g = rt.enter();
+            env.start_step(&active, &actions)
+        };
+        let results = rt.block_on(env.finish_step(pending, active.len()))?;
+        let mut ended = Vec::new();
+        for (&slot, r) in active.iter().zip(results) {
+            trackers[slot].record(&r);
+            if let Some(outcome) = r.outcome {
+                let summary = trackers[slot].finish(outcome);
+                aggregate.add(&summary);
+                records.push(EpisodeRecord::new(
+                    index[slot],
+                    trackers[slot].seed,
+                    &summary,
+                ));
+                ended.push(slot);
+            }
+            current[slot] = r;
+        }
+        let mut restart = Vec::new();
+        for &slot in &ended {
+            if next_index < s.episodes {
+                index[slot] = next_index;
+                next_index += 1;
+                restart.push(slot);
+            }
+        }
+        if !restart.is_empty() {
+            let seeds: Vec<u64> = restart.iter().map(|&slot| eval_seed(index[slot])).collect();
+            let fresh = rt.block_on(env.reset(&restart, &seeds))?;
+            for ((&slot, f), &seed) in restart.iter().zip(fresh).zip(&seeds) {
+                trackers[slot] = EpisodeTracker::new(env.step_limit, seed, &f);
+                actor.reset_slot(slot, index[slot]);
+                current[slot] = f;
+            }
+        }
+        active.retain(|slot| !ended.contains(slot) || restart.contains(slot));
+    }
+    let env_step_limit = env.step_limit;
+    rt.block_on(env.close());
+    records.sort_by_key(|r| r.episode);
+    let episodes_path = s.out_dir.join(format!("{}.episodes.jsonl", s.name));
+    let tmp = s.out_dir.join(format!(".tmp-{}.episodes.jsonl", s.name));
+    let _ = fs::remove_file(&tmp);
+    {
+        let mut w = JsonlWriter::append(&tmp)?;
+        for r in &records {
+            w.write(r)?;
+        }
+    }
+    fs::rename(&tmp, &episodes_path)?;
+    let summary = EvalSummary {
+        policy: policy_name,
+        agent: agent_desc,
+        level: level_name(s.spec.level).into(),
+        rule_set: s
+            .spec
+            .rule_set
+            .as_str_name()
+            .to_lowercase()
+            .replace("rule_set_", ""),
+        episodes: aggregate.episodes,
+        wr: aggregate.win_rate(),
+        pmc: aggregate.mission_completion(),
+        mar: aggregate.mean_mar(),
+        bha: aggregate.mean_bha(),
+        mean_length: aggregate.mean_length(),
+        seconds: started.elapsed().as_secs_f64(),
+        seeds: format!("2^63 + i, i = 0..{}", s.episodes),
+        machine: machine_description(),
+        step_limit: env_step_limit,
+    };
+    write_text_atomic(
+        &s.out_dir.join(format!("{}.json", s.name)),
+        &serde_json::to_string_pretty(&summary)?,
+    )?;
+    Ok(summary)
+}

@@ -1,0 +1,98 @@
+//! Optimizers written on tensors, so that their state is ours to checkpoint: AdaDelta (the
+//! belief model's, Table 2; tch has none) and Adam (DDPG's, Table 2).
+
+mod adadelta;
+mod adam;
+
+pub use adadelta::AdaDelta;
+pub use adam::Adam;
+
+use anyhow::{bail, Context, Result};
+use std::collections::HashMap;
+use tch::nn::VarStore;
+use tch::Tensor;
+
+/// The named parameters of a var store, sorted by name so that optimizer state lines up with
+/// them whatever order the variables were created in.
+pub fn named_parameters(vs: &VarStore) -> Vec<(String, Tensor)> {
+    let mut v: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
+    v.sort_by(|a, b| a.0.cmp(&b.0));
+    v
+}
+
+/// What every optimizer here offers.
+pub trait Optimizer {
+    /// The parameters it updates.
+    fn parameters(&self) -> &[(String, Tensor)];
+    /// One update from the gradients accumulated in the parameters.
+    fn step(&mut self);
+    /// Its state (moments, step count), named for a checkpoint.
+    fn state(&self) -> Vec<(String, Tensor)>;
+    /// Restores [`Optimizer::state`].
+    fn load_state(&mut self, named: &HashMap<String, Tensor>) -> Result<()>;
+
+    /// Zeroes the gradients of every parameter.
+    fn zero_grad(&mut self) {
+        for (_, p) in self.parameters() {
+            let mut g = p.grad();
+            if g.defined() {
+                let _ = g.detach_().zero_();
+            }
+        }
+    }
+
+    /// zero_grad, backward of `loss`, optional clipping of the global gradient norm
+    /// (`max_norm` > 0), step. Returns the gradient norm before clipping.
+    fn minimize(&mut self, loss: &Tensor, max_norm: f64) -> f64 {
+        self.zero_grad();
+        loss.backward();
+        let norm = tch::no_grad(|| {
+            let squares: Vec<Tensor> = self
+                .parameters()
+                .iter()
+                .map(|(_, p)| p.grad())
+                .filter(|g| g.defined())
+                .map(|g| g.square().sum(tch::Kind::Double))
+                .collect();
+            if squares.is_empty() {
+                return 0.0;
+            }
+            let norm = Tensor::stack(&squares, 0)
+                .sum(tch::Kind::Double)
+                .sqrt()
+                .double_value(&[]);
+            if max_norm > 0.0 && norm > max_norm {
+                let scale = max_norm / (norm + 1e-6);
+                for (_, p) in self.parameters() {
+                    let mut g = p.grad();
+                    if g.defined() {
+                        let _ = g.g_mul_scalar_(scale);
+                    }
+                }
+            }
+            norm
+        });
+        self.step();
+        norm
+    }
+}
+
+/// Copies a named state tensor into `dst`, checking that it exists and has the same shape.
+pub(crate) fn restore_into(
+    named: &HashMap<String, Tensor>,
+    key: &str,
+    dst: &mut Tensor,
+) -> Result<()> {
+    let src = named
+        .get(key)
+        .with_context(|| format!("optimizer state `{key}` is missing from the checkpoint"))?;
+    if src.size() != dst.size() {
+        bail!(
+            "optimizer state `{key}` has shape {:?}, the model expects {:?}",
+            src.size(),
+            dst.size()
+        );
+    }
+    tch::no_grad(|| dst.copy_(&src.to_kind(dst.kind())));
+    Ok(())
+}

@@ -1,0 +1,664 @@
+//! `explorer-agent train`: collect experience from many parallel server episodes (one
+//! StepBatch per cycle, gradient updates overlapping the server's step), learn the belief
+//! model and DDPG, and write metrics and resumable checkpoints.
+
+use anyhow::{Context, Result};
+use serde::{Deserialize, Serialize};
+use std::collections::{HashMap, VecDeque};
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tch::{Device, Kind, Tensor};
+
+use crate::agent::Agent;
+use crate::belief::{BeliefFilter, Percept, SequenceMemory, SequenceRecorder};
+use crate::checkpoint::{commit_checkpoint, resolve_checkpoint, write_atomic, write_text_atomic};
+use crate::config::{AgentConfig, ACTION_DIM};
+use crate::env::{connect, train_seed, BatchEnv, EpisodeSpec, Sensed};
+use crate::metrics::{read_jsonl, truncate_jsonl, EpisodeRecord, EpisodeTracker, JsonlWriter};
+use crate::noise::NoiseSchedule;
+use crate::replay::{ReplayBuffer, Transitions};
+
+/// Validated settings of a training run.
+#[derive(Debug, Clone)]
+pub struct TrainSettings {
+    /// Server address.
+    pub server: String,
+    /// Level and rule set of the episodes.
+    pub spec: EpisodeSpec,
+    /// The hyper-parameters (ignored on resume: the checkpoint's win).
+    pub cfg: AgentConfig,
+    /// Where metrics and checkpoints go.
+    pub run_dir: PathBuf,
+    /// Seed of torch and of the episode seeds.
+    pub seed: u64,
+    /// Stop after this much training wall-clock time.
+    pub max_time: Option<Duration>,
+    /// Stop after this many finished episodes.
+    pub max_episodes: Option<u64>,
+    /// Stop after this many env steps.
+    pub max_steps: Option<u64>,
+    /// Time between checkpoints.
+    pub checkpoint_every: Duration,
+    /// Time between progress lines.
+    pub progress_every: Duration,
+    /// Continue from the run directory's latest checkpoint.
+    pub resume: bool,
+    /// Whether to print progress lines on stderr.
+    pub verbose: bool,
+}
+
+/// Counters saved with each checkpoint.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Progress {
+    /// Transitions collected.
+    pub env_steps: u64,
+    /// Episodes started (the next episode's seed index).
+    pub episodes_started: u64,
+    /// Episodes finished (lines of episodes.jsonl).
+    pub episodes_finished: u64,
+    /// DDPG updates.
+    pub updates: u64,
+    /// ELBO updates.
+    pub belief_updates: u64,
+    /// Training wall-clock time, s.
+    pub train_seconds: f64,
+    /// Fractional DDPG updates owed.
+    pub update_debt: f64,
+    /// Fractional ELBO updates owed.
+    pub belief_debt: f64,
+    /// Lines of progress.jsonl.
+    pub progress_lines: u64,
+}
+
+/// One line of progress.jsonl.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ProgressRecord {
+    /// Counters.
+    #[serde(flatten)]
+    pub progress: Progress,
+    /// Env steps per second over the run so far.
+    #[serde(with = "crate::metrics::nan_as_null")]
+    pub env_steps_per_s: f64,
+    /// DDPG updates per second over the run so far.
+    #[serde(with = "crate::metrics::nan_as_null")]
+    pub updates_per_s: f64,
+    /// ELBO updates per second over the run so far.
+    #[serde(with = "crate::metrics::nan_as_null")]
+    pub belief_updates_per_s: f64,
+    /// Win rate over the last 100 finished episodes, %.
+    #[serde(with = "crate::metrics::nan_as_null")]
+    pub recent_wr: f64,
+    /// Mean MAR over the last 100 finished episodes.
+    #[serde(with = "crate::metrics::nan_as_null")]
+    pub recent_mar: f64,
+    /// Exploration σ now.
+    pub sigma: f64,
+    /// Mean critic loss since the previous line.
+    pub critic_loss: Option<f64>,
+    /// Mean actor loss since the previous line.
+    pub actor_loss: Option<f64>,
+    /// Mean ELBO per step since the previous line.
+    pub elbo: Option<f64>,
+    /// Mean KL per step since the previous line.
+    pub kl: Option<f64>,
+}
+
+/// What a finished run reports.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TrainSummary {
+    /// Final counters.
+    pub progress: Progress,
+    /// Env steps per second (training wall-clock).
+    #[serde(with = "crate::metrics::nan_as_null")]
+    pub env_steps_per_s: f64,
+    /// DDPG updates per second.
+    #[serde(with = "crate::metrics::nan_as_null")]
+    pub updates_per_s: f64,
+    /// ELBO updates per second.
+    #[serde(with = "crate::metrics::nan_as_null")]
+    pub belief_updates_per_s: f64,
+    /// The final checkpoint.
+    pub checkpoint: PathBuf,
+    /// Why it stopped.
+    pub stopped_by: String,
+}
+
+/// The run's description, written once at the start (run.json).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RunInfo {
+    /// The level's name, "D0".."D3".
+    pub level: String,
+    /// The rule set's name.
+    pub rule_set: String,
+    /// The seed.
+    pub seed: u64,
+    /// The hyper-parameters.
+    pub config: AgentConfig,
+    /// Torch threads.
+    pub torch_threads: i32,
+    /// What machine (CPU model and logical cores).
+    pub machine: String,
+    /// Step limit of the episodes (the level's unless overridden).
+    pub step_limit: u32,
+}
+
+/// A short description of this machine: the CPU model and logical cores.
+pub fn machine_description() -> String {
+    let model = fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|s| s.trim().to_owned())
+        })
+        .unwrap_or_else(|| "unknown CPU".into());
+    let cores = std::thread::available_parallelism().map_or(0, |n| n.get());
+    format!("{model}, {cores} logical cores")
+}
+
+/// Level name of a spec.
+pub fn level_name(l: explorer_proto::v1::Level) -> &'static str {
+    use explorer_proto::v1::Level;
+    match l {
+        Level::Unspecified | Level::D0 => "D0",
+        Level::D1 => "D1",
+        Level::D2 => "D2",
+        Level::D3 => "D3",
+    }
+}
+
+/// Everything the loop mutates.
+struct Learner {
+    agent: Agent,
+    replay: ReplayBuffer,
+    memory: Option<SequenceMemory>,
+    noise: NoiseSchedule,
+    progress: Progress,
+}
+
+const MODEL_STATE: &str = "memory.safetensors";
+const PROGRESS: &str = "progress.json";
+
+impl Learner {
+    fn new(agent: Agent) -> Learner {
+        let cfg = &agent.cfg;
+        let replay = ReplayBuffer::new(
+            cfg.replay_capacity,
+            cfg.ddpg_state_dim(),
+            ACTION_DIM,
+            Device::Cpu,
+        );
+        let memory = cfg.belief.then(|| {
+            SequenceMemory::new(
+                cfg.sequence_capacity,
+                cfg.bptt_window,
+                cfg.latent_dim,
+                cfg.lstm_layers,
+                cfg.lstm_hidden,
+                Device::Cpu,
+            )
+        });
+        let noise = NoiseSchedule {
+            start: cfg.noise_start,
+            end: cfg.noise_end,
+            decay_steps: cfg.noise_decay_steps,
+        };
+        Learner {
+            agent,
+            replay,
+            memory,
+            noise,
+            progress: Progress::default(),
+        }
+    }
+
+    fn save(&self, run_dir: &Path) -> Result<PathBuf> {
+        let name = format!("ckpt-{:012}", self.progress.env_steps);
+        commit_checkpoint(run_dir, &name, |dir| {
+            self.agent.save(dir)?;
+            let mut named = self.replay.state();
+            if let Some(m) = &self.memory {
+                named.extend(m.state());
+            }
+            write_atomic(&dir.join(MODEL_STATE), |p| {
+                Ok(Tensor::write_safetensors(&named, p)?)
+            })?;
+            write_text_atomic(
+                &dir.join(PROGRESS),
+                &serde_json::to_string_pretty(&self.progress)?,
+            )
+        })
+    }
+
+    fn load(dir: &Path) -> Result<Learner> {
+        let agent = Agent::load(dir, Device::Cpu)?;
+        let mut l = Learner::new(agent);
+        let p = dir.join(MODEL_STATE);
+        let named: HashMap<String, Tensor> = Tensor::read_safetensors(&p)
+            .with_context(|| format!("load {}", p.display()))?
+            .into_iter()
+            .collect();
+        l.replay.load_state(&named)?;
+        if let Some(m) = l.memory.as_mut() {
+            m.load_state(&named)?;
+        }
+        let p = dir.join(PROGRESS);
+        l.progress = serde_json::from_str(
+            &fs::read_to_string(&p).with_context(|| format!("read {}", p.display()))?,
+        )?;
+        Ok(l)
+    }
+
+    /// The actions for `states`: uniform during the warm-up, μ(S) + N(0, σ²) after, clipped.
+    fn actions(&self, states: &Tensor) -> Tensor {
+        let n = states.size()[0];
+        if (self.progress.env_steps as usize) < self.agent.cfg.learning_starts {
+            return Tensor::rand([n, ACTION_DIM], (Kind::Float, Device::Cpu)) * 2.0 - 1.0;
+        }
+        let sigma = self.noise.sigma(self.progress.env_steps);
+        let mu = self.agent.ddpg.act(states);
+        (&mu + mu.randn_like() * sigma).clamp(-1.0, 1.0)
+    }
+
+    /// Pays the updates owed for `new_steps` more transitions.
+    fn learn(&mut self, new_steps: usize, losses: &mut LossMeans) {
+        let cfg = self.agent.cfg.clone();
+        if self.replay.len() >= cfg.learning_starts.max(cfg.batch_size) {
+            self.progress.update_debt += new_steps as f64 * cfg.updates_per_step;
+            while self.progress.update_debt >= 1.0 {
+                let batch = self.ddpg_batch(&cfg);
+                let l = self.agent.ddpg.update(&batch);
+                losses.critic.push(l.critic);
+                losses.actor.push(l.actor);
+                self.progress.updates += 1;
+                self.progress.update_debt -= 1.0;
+            }
+        }
+        let Some(memory) = &self.memory else {
+            return;
+        };
+        if memory.len() * memory.window() >= cfg.belief_learning_starts {
+            self.progress.belief_debt += new_steps as f64 / cfg.belief_update_every as f64;
+            while self.progress.belief_debt >= 1.0 {
+                let batch = memory.sample(cfg.belief_batch);
+                if let Some(t) = self.agent.belief_update(&batch) {
+                    losses.elbo.push(t.elbo.double_value(&[]));
+                    losses.kl.push(t.kl);
+                }
+                self.progress.belief_updates += 1;
+                self.progress.belief_debt -= 1.0;
+            }
+        }
+    }
+
+    /// A replay batch, with `imagined_fraction` of it replaced by one-step rollouts of the
+    /// learned generative model from replayed latent states.
+    fn ddpg_batch(&self, cfg: &AgentConfig) -> Transitions {
+        let b = self.replay.sample(cfg.batch_size);
+        let k = (cfg.batch_size as f64 * cfg.imagined_fraction).round() as i64;
+        let Some(model) = self.agent.belief.as_ref().filter(|_| k > 0) else {
+            return b;
+        };
+        tch::no_grad(|| {
+            let s = b.state.narrow(0, 0, k);
+            let sigma = self.noise.sigma(self.progress.env_steps);
+            let mu = self.agent.ddpg.act(&s);
+            let a = (&mu + mu.randn_like() * sigma).clamp(-1.0, 1.0);
+            let s2 = model.transition(&s, &a).mean;
+            let r = model.reward(&s2).mean;
+            let real = |t: &Tensor| t.narrow(0, k, cfg.batch_size as i64 - k);
+            Transitions {
+                state: Tensor::cat(&[&s, &real(&b.state)], 0),
+                action: Tensor::cat(&[&a, &real(&b.action)], 0),
+                reward: Tensor::cat(&[&r, &real(&b.reward)], 0),
+                next_state: Tensor::cat(&[&s2, &real(&b.next_state)], 0),
+                terminated: Tensor::cat(&[&r.zeros_like(), &real(&b.terminated)], 0),
+            }
+        })
+    }
+}
+
+#[derive(Debug, Default)]
+struct LossMeans {
+    critic: Vec<f64>,
+    actor: Vec<f64>,
+    elbo: Vec<f64>,
+    kl: Vec<f64>,
+}
+
+impl LossMeans {
+    fn take(v: &mut Vec<f64>) -> Option<f64> {
+        let m = (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
+        v.clear();
+        m
+    }
+}
+
+fn percepts(s: &[Sensed]) -> Vec<Percept> {
+    s.iter().map(|x| x.percept).collect()
+}
+
+fn actions_of(t: &Tensor) -> Result<Vec<[f64; 2]>> {
+    let v = Vec::<f32>::try_from(t.contiguous().view([-1]))?;
+    Ok(v.chunks(2)
+        .map(|c| [f64::from(c[0]), f64::from(c[1])])
+        .collect())
+}
+
+/// Runs training to its budget (or Ctrl-C) and returns the summary. `stop` may be set from
+/// outside (the CLI's Ctrl-C handler) to end cleanly with a checkpoint.
+pub fn train(s: &TrainSettings, stop: Arc<AtomicBool>) -> Result<TrainSummary> {
+    fs::create_dir_all(&s.run_dir).with_context(|| format!("create {}", s.run_dir.display()))?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()?;
+    let mut learner = if s.resume {
+        let dir = resolve_checkpoint(&s.run_dir)?;
+        let l = Learner::load(&dir)?;
+        truncate_jsonl(
+            &s.run_dir.join("episodes.jsonl"),
+            l.progress.episodes_finished as usize,
+        )?;
+        truncate_jsonl(
+            &s.run_dir.join("progress.jsonl"),
+            l.progress.progress_lines as usize,
+        )?;
+        // Continue torch's stream somewhere new rather than replaying the first run's noise.
+        tch::manual_seed((s.seed ^ l.progress.env_steps.wrapping_mul(0x9E37_79B9)) as i64);
+        l
+    } else {
+        tch::manual_seed(s.seed as i64);
+        Learner::new(Agent::new(s.cfg.clone(), Device::Cpu)?)
+    };
+    let cfg = learner.agent.cfg.clone();
+    let mut episodes_out = JsonlWriter::append(&s.run_dir.join("episodes.jsonl"))?;
+    let mut progress_out = JsonlWriter::append(&s.run_dir.join("progress.jsonl"))?;
+    let recent: VecDeque<EpisodeRecord> =
+        read_jsonl::<EpisodeRecord>(&s.run_dir.join("episodes.jsonl"))
+            .unwrap_or_default()
+            .into_iter()
+            .rev()
+            .take(100)
+            .rev()
+            .collect();
+    let mut recent = recent;
+
+    let n = cfg.parallel_episodes;
+    let client = rt.block_on(connect(&s.server))?;
+    let first_seeds: Vec<u64> = (0..n as u64)
+        .map(|k| train_seed(s.seed, learner.progress.episodes_started + k))
+        .collect();
+    let (env, first) = rt.block_on(BatchEnv::create(client, s.spec, &first_seeds, false))?;
+    let info = RunInfo {
+        level: level_name(s.spec.level).into(),
+        rule_set: s
+            .spec
+            .rule_set
+            .as_str_name()
+            .to_lowercase()
+            .replace("rule_set_", ""),
+        seed: s.seed,
+        config: cfg.clone(),
+        torch_threads: tch::get_num_threads(),
+        machine: machine_description(),
+        step_limit: env.step_limit,
+    };
+    write_text_atomic(
+        &s.run_dir.join("run.json"),
+        &serde_json::to_string_pretty(&info)?,
+    )?;
+    learner.progress.episodes_started += n as u64;
+    let mut trackers: Vec<EpisodeTracker> = first
+        .iter()
+        .zip(&first_seeds)
+        .map(|(f, &seed)| EpisodeTracker::new(env.step_limit, seed, f))
+        .collect();
+    let mut filter = BeliefFilter::new(&cfg, learner.agent.belief.as_ref(), n);
+    let mut recorder = SequenceRecorder::new(n, cfg.bptt_window);
+    let all: Vec<usize> = (0..n).collect();
+    let mut states = {
+        let rec = learner.memory.as_mut().map(|m| (&mut recorder, m));
+        filter.observe(learner.agent.belief.as_ref(), &all, &percepts(&first), rec)?
+    };
+
+    let base = learner.progress.clone();
+    let started = Instant::now();
+    let mut last_checkpoint = Instant::now();
+    let mut last_progress = Instant::now();
+    let mut losses = LossMeans::default();
+    let stopped_by;
+    loop {
+        let elapsed = base.train_seconds + started.elapsed().as_secs_f64();
+        if stop.load(Ordering::SeqCst) {
+            stopped_by = "interrupted".to_owned();
+            break;
+        }
+        if s.max_time.is_some_and(|t| elapsed >= t.as_secs_f64()) {
+            stopped_by = "time budget".to_owned();
+            break;
+        }
+        if s.max_episodes
+            .is_some_and(|e| learner.progress.episodes_finished >= e)
+        {
+            stopped_by = "episode budget".to_owned();
+            break;
+        }
+        if s.max_steps.is_some_and(|e| learner.progress.env_steps >= e) {
+            stopped_by = "step budget".to_owned();
+            break;
+        }
+
+        let actions = learner.actions(&states);
+        let sent = actions_of(&actions)?;
+        let pending = {
+            let _guard = rt.enter();
+            env.start_step(&all, &sent)
+        };
+        // The server steps while we learn from what is already stored.
+        learner.learn(n, &mut losses);
+        let results = rt.block_on(env.finish_step(pending, n))?;
+        for (slot, a) in sent.iter().enumerate() {
+            filter.set_action(slot, [a[0] as f32, a[1] as f32]);
+        }
+        let mut next = {
+            let rec = learner.memory.as_mut().map(|m| (&mut recorder, m));
+            filter.observe(
+                learner.agent.belief.as_ref(),
+                &all,
+                &percepts(&results),
+                rec,
+            )?
+        };
+        let rewards: Vec<f32> = results.iter().map(|r| r.reward as f32).collect();
+        let terminated: Vec<f32> = results
+            .iter()
+            .map(|r| f32::from(u8::from(r.terminated)))
+            .collect();
+        learner.replay.push(&Transitions {
+            state: states.shallow_clone(),
+            action: actions,
+            reward: Tensor::from_slice(&rewards).view([n as i64, 1]),
+            next_state: next.shallow_clone(),
+            terminated: Tensor::from_slice(&terminated).view([n as i64, 1]),
+        });
+        learner.progress.env_steps += n as u64;
+
+        let mut ended = Vec::new();
+        for (slot, r) in results.iter().enumerate() {
+            trackers[slot].record(r);
+            if let Some(outcome) = r.outcome {
+                let summary = trackers[slot].finish(outcome);
+                let mut rec = EpisodeRecord::new(
+                    learner.progress.episodes_finished,
+                    trackers[slot].seed,
+                    &summary,
+                );
+                rec.env_steps = Some(learner.progress.env_steps);
+                rec.sigma = Some(learner.noise.sigma(learner.progress.env_steps));
+                episodes_out.write(&rec)?;
+                if recent.len() == 100 {
+                    recent.pop_front();
+                }
+                recent.push_back(rec);
+                learner.progress.episodes_finished += 1;
+                if let Some(m) = learner.memory.as_mut() {
+                    recorder.flush(m, slot);
+                }
+                ended.push(slot);
+            }
+        }
+        if !ended.is_empty() {
+            let seeds: Vec<u64> = (0..ended.len() as u64)
+                .map(|k| train_seed(s.seed, learner.progress.episodes_started + k))
+                .collect();
+            learner.progress.episodes_started += ended.len() as u64;
+            let fresh = rt.block_on(env.reset(&ended, &seeds))?;
+            for ((&slot, f), &seed) in ended.iter().zip(&fresh).zip(&seeds) {
+                trackers[slot] = EpisodeTracker::new(env.step_limit, seed, f);
+            }
+            let rec = learner.memory.as_mut().map(|m| (&mut recorder, m));
+            let rows = filter.observe(
+                learner.agent.belief.as_ref(),
+                &ended,
+                &percepts(&fresh),
+                rec,
+            )?;
+            let idx = Tensor::from_slice(&ended.iter().map(|&e| e as i64).collect::<Vec<_>>());
+            let _ = next.index_copy_(0, &idx, &rows);
+        }
+        states = next;
+
+        if last_progress.elapsed() >= s.progress_every {
+            last_progress = Instant::now();
+            let rec = progress_record(&learner, &base, started, &recent, &mut losses);
+            learner.progress.progress_lines += 1;
+            progress_out.write(&rec)?;
+            if s.verbose {
+                print_progress(s, &rec);
+            }
+        }
+        if last_checkpoint.elapsed() >= s.checkpoint_every {
+            last_checkpoint = Instant::now();
+            learner.progress.train_seconds = base.train_seconds + started.elapsed().as_secs_f64();
+            learner.save(&s.run_dir)?;
+        }
+    }
+    learner.progress.train_seconds = base.train_seconds + started.elapsed().as_secs_f64();
+    let rec = progress_record(&learner, &base, started, &recent, &mut losses);
+    learner.progress.progress_lines += 1;
+    progress_out.write(&rec)?;
+    if s.verbose {
+        print_progress(s, &rec);
+    }
+    let checkpoint = learner.save(&s.run_dir)?;
+    rt.block_on(env.close());
+    let summary = TrainSummary {
+        progress: learner.progress.clone(),
+        env_steps_per_s: rec.env_steps_per_s,
+        updates_per_s: rec.updates_per_s,
+        belief_updates_per_s: rec.belief_updates_per_s,
+        checkpoint,
+        stopped_by,
+    };
+    write_text_atomic(
+        &s.run_dir.join("summary.json"),
+        &serde_json::to_string_pretty(&summary)?,
+    )?;
+    Ok(summary)
+}
+
+/// Throughput is measured over this session of the run (a resumed run starts its clock anew).
+fn progress_record(
+    l: &Learner,
+    base: &Progress,
+    started: Instant,
+    recent: &VecDeque<EpisodeRecord>,
+    losses: &mut LossMeans,
+) -> ProgressRecord {
+    let secs = started.elapsed().as_secs_f64().max(1e-9);
+    let p = &l.progress;
+    let mut progress = p.clone();
+    progress.train_seconds = base.train_seconds + secs;
+    let wins = recent.iter().filter(|r| r.won()).count();
+    let nr = recent.len().max(1) as f64;
+    ProgressRecord {
+        env_steps_per_s: (p.env_steps - base.env_steps) as f64 / secs,
+        updates_per_s: (p.updates - base.updates) as f64 / secs,
+        belief_updates_per_s: (p.belief_updates - base.belief_updates) as f64 / secs,
+        recent_wr: if recent.is_empty() {
+            f64::NAN
+        } else {
+            100.0 * wins as f64 / nr
+        },
+        recent_mar: if recent.is_empty() {
+            f64::NAN
+        } else {
+            recent.iter().map(|r| r.mar).sum::<f64>() / nr
+        },
+        sigma: l.noise.sigma(p.env_steps),
+        critic_loss: LossMeans::take(&mut losses.critic),
+        actor_loss: LossMeans::take(&mut losses.actor),
+        elbo: LossMeans::take(&mut losses.elbo),
+        kl: LossMeans::take(&mut losses.kl),
+        progress,
+    }
+}
+
+fn print_progress(s: &TrainSettings, r: &ProgressRecord) {
+    let p = &r.progress;
+    let eta = match (s.max_time, s.max_steps) {
+        (Some(t), _) => format!("{:.0} s left", (t.as_secs_f64() - p.train_seconds).max(0.0)),
+        (None, Some(m)) if r.env_steps_per_s > 0.0 => format!(
+            "{:.0} s left",
+            (m.saturating_sub(p.env_steps)) as f64 / r.env_steps_per_s
+        ),
+        _ => "no time budget".into(),
+    };
+    eprintln!(
+        "[{:>7.1} s] episodes {:>6}  WR(last 100) {:>5.1} %  MAR {:>6.3}  steps {:>8} ({:.0}/s)  \
+         updates {:>7} ({:.0}/s)  elbo {}  critic {}  σ {:.3}  {eta}",
+        p.train_seconds,
+        p.episodes_finished,
+        r.recent_wr,
+        r.recent_mar,
+        p.env_steps,
+        r.env_steps_per_s,
+        p.updates,
+        r.updates_per_s,
+        r.elbo.map_or("-".into(), |v| format!("{v:.2}")),
+        r.critic_loss.map_or("-".into(), |v| format!("{v:.4}")),
+        r.sigma,
+    );
+}
+
+/// Sets `stop` on the first Ctrl-C (SIGINT), so the loop ends with a checkpoint; a second
+/// Ctrl-C gets the default behaviour (the process ends at once).
+pub fn stop_on_ctrl_c(stop: Arc<AtomicBool>) {
+    std::thread::spawn(move || {
+        let Ok(rt) = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+        else {
+            return;
+        };
+        rt.block_on(async {
+            if tokio::signal::ctrl_c().await.is_ok() {
+                eprintln!(
+                    "explorer-agent: interrupted, writing a checkpoint (Ctrl-C again to abort)"
+                );
+                stop.store(true, Ordering::SeqCst);
+            }
+        });
+        // tokio keeps its SIGINT handler installed, so a second Ctrl-C exits here.
+        rt.block_on(async {
+            if tokio::signal::ctrl_c().await.is_ok() {
+                std::process::exit(130);
+            }
+        });
+    });
+}

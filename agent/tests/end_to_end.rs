@@ -1,0 +1,231 @@
+//! Train → checkpoint → resume → evaluate → report against a real explorer-server started
+//! in-process (the shared helper of the tests/ crate), over gRPC only.
+
+use explorer_agent::config::AgentConfig;
+use explorer_agent::env::EpisodeSpec;
+use explorer_agent::eval::{evaluate, EvalPolicy, EvalSettings};
+use explorer_agent::metrics::{read_jsonl, EpisodeRecord};
+use explorer_agent::report::{report, ReportSettings};
+use explorer_agent::train::{train, ProgressRecord, TrainSettings};
+use explorer_proto::v1 as pb;
+use explorer_server::sim::policy::PolicyKind;
+use explorer_tests::TestServer;
+use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+use std::time::Duration;
+
+/// A server on its own runtime (the agent's commands run their own, blocking).
+fn server() -> (tokio::runtime::Runtime, TestServer) {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .unwrap();
+    let server = rt.block_on(TestServer::start_default());
+    (rt, server)
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("explorer-agent-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A small but complete tuned configuration, learning from the first few hundred steps.
+fn small_config() -> AgentConfig {
+    let mut c = AgentConfig::tuned();
+    c.parallel_episodes = 8;
+    c.lstm_hidden = 32;
+    c.actor_hidden = 64;
+    c.critic_hidden = 64;
+    c.generative_hidden = 64;
+    c.learning_starts = 256;
+    c.belief_learning_starts = 256;
+    c.belief_batch = 16;
+    c.batch_size = 64;
+    c.replay_capacity = 20_000;
+    c.sequence_capacity = 20_000;
+    c
+}
+
+#[test]
+fn train_resume_evaluate_and_report_through_the_server() {
+    tch::set_num_threads(1);
+    let (_rt, server) = server();
+    let addr = format!("http://{}", server.addr);
+    let spec = EpisodeSpec {
+        level: pb::Level::D0,
+        rule_set: pb::RuleSet::Paper,
+        step_limit: Some(60),
+    };
+    let run_dir = temp_dir("e2e-run");
+    let mut settings = TrainSettings {
+        server: addr.clone(),
+        spec,
+        cfg: small_config(),
+        run_dir: run_dir.clone(),
+        seed: 3,
+        max_time: None,
+        max_episodes: None,
+        max_steps: Some(1_200),
+        checkpoint_every: Duration::from_secs(3600),
+        progress_every: Duration::from_millis(200),
+        resume: false,
+        verbose: false,
+    };
+    let first = train(&settings, Arc::new(AtomicBool::new(false))).unwrap();
+    assert_eq!(first.stopped_by, "step budget");
+    assert!(first.progress.env_steps >= 1_200);
+    // 8 episodes of at most 60 steps at a time: at least 1200 / 480 rounds of them ended.
+    assert!(
+        first.progress.episodes_finished >= 16,
+        "{:?}",
+        first.progress
+    );
+    assert!(
+        first.progress.updates > 0 && first.progress.belief_updates > 0,
+        "{:?}",
+        first.progress
+    );
+    assert!(first.env_steps_per_s > 0.0 && first.updates_per_s > 0.0);
+    let episodes: Vec<EpisodeRecord> = read_jsonl(&run_dir.join("episodes.jsonl")).unwrap();
+    assert_eq!(episodes.len() as u64, first.progress.episodes_finished);
+    assert!(episodes
+        .iter()
+        .all(|e| e.length >= 1 && e.length <= 60 && e.bha.is_some()));
+    let lines: Vec<ProgressRecord> = read_jsonl(&run_dir.join("progress.jsonl")).unwrap();
+    assert!(lines.last().unwrap().elbo.is_some() || lines.iter().any(|l| l.elbo.is_some()));
+
+    // Resume: the counters carry on from the checkpoint, the files stay consistent.
+    settings.resume = true;
+    settings.max_steps = Some(1_800);
+    let second = train(&settings, Arc::new(AtomicBool::new(false))).unwrap();
+    assert!(second.progress.env_steps >= 1_800);
+    assert!(second.progress.updates > first.progress.updates);
+    assert!(second.progress.episodes_started > first.progress.episodes_started);
+    let episodes: Vec<EpisodeRecord> = read_jsonl(&run_dir.join("episodes.jsonl")).unwrap();
+    assert_eq!(episodes.len() as u64, second.progress.episodes_finished);
+    let indices: Vec<u64> = episodes.iter().map(|e| e.episode).collect();
+    assert_eq!(indices, (0..indices.len() as u64).collect::<Vec<_>>());
+
+    // Evaluate the checkpoint and two baselines on the same fixed seeds.
+    let out = temp_dir("e2e-eval");
+    let eval = |policy: EvalPolicy, name: &str| {
+        evaluate(&EvalSettings {
+            server: addr.clone(),
+            spec,
+            policy,
+            episodes: 24,
+            parallel: 8,
+            name: name.into(),
+            out_dir: out.clone(),
+        })
+        .unwrap()
+    };
+    let trained = eval(EvalPolicy::Checkpoint(run_dir.clone()), "trained");
+    let random = eval(EvalPolicy::Baseline(PolicyKind::Random), "random");
+    let oracle = eval(EvalPolicy::Baseline(PolicyKind::Oracle), "oracle");
+    for e in [&trained, &random, &oracle] {
+        assert_eq!(e.episodes, 24);
+        assert!((0.0..=100.0).contains(&e.wr) && e.pmc >= e.wr && e.bha.is_finite());
+    }
+    // The oracle flies straight at the truth: it beats random on the same starts.
+    assert!(
+        oracle.wr > random.wr,
+        "oracle {} vs random {}",
+        oracle.wr,
+        random.wr
+    );
+    // Random directions make q/π about 0.5 on average.
+    assert!(
+        (0.4..0.6).contains(&random.bha),
+        "random BHA {}",
+        random.bha
+    );
+    let seeds = |name: &str| -> Vec<u64> {
+        read_jsonl::<EpisodeRecord>(&out.join(format!("{name}.episodes.jsonl")))
+            .unwrap()
+            .iter()
+            .map(|e| e.seed)
+            .collect()
+    };
+    assert_eq!(seeds("trained"), seeds("random"));
+    assert!(seeds("random").iter().all(|s| s >> 63 == 1));
+
+    let files = report(&ReportSettings {
+        runs: vec![run_dir.clone()],
+        evals: ["trained", "random", "oracle"]
+            .iter()
+            .map(|n| out.join(format!("{n}.json")))
+            .collect(),
+        out_dir: out.join("report"),
+    })
+    .unwrap();
+    assert!(files.iter().any(|f| f.ends_with("mar_d0.png")));
+    assert!(files.iter().any(|f| f.ends_with("bha_d0.png")));
+    let table = std::fs::read_to_string(out.join("report/table4.md")).unwrap();
+    assert!(
+        table.contains("| D0 | oracle | 24 |") && table.contains("71.45"),
+        "{table}"
+    );
+
+    let _ = std::fs::remove_dir_all(&run_dir);
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// The other configurations train end to end too: the paper preset (plain transition, DDPG on
+/// the latent) with imagined transitions, the ablation without belief, and (O, A) inputs.
+#[test]
+fn paper_preset_ablation_and_belief_inputs_train_through_the_server() {
+    tch::set_num_threads(1);
+    let (_rt, server) = server();
+    let mut paper = AgentConfig::paper();
+    paper.imagined_fraction = 0.25;
+    let mut off = small_config();
+    off.belief = false;
+    let mut oa = small_config();
+    oa.belief_inputs = explorer_agent::config::BeliefInputs::Oa;
+    for (name, mut cfg) in [("paper", paper), ("off", off), ("oa", oa)] {
+        cfg.parallel_episodes = 8;
+        cfg.lstm_hidden = cfg.lstm_hidden.min(32);
+        cfg.learning_starts = 128;
+        cfg.belief_learning_starts = 128;
+        cfg.belief_batch = 8;
+        cfg.belief_update_every = 32;
+        cfg.replay_capacity = 10_000;
+        cfg.sequence_capacity = 10_000;
+        let run_dir = temp_dir(&format!("e2e-{name}"));
+        let summary = train(
+            &TrainSettings {
+                server: format!("http://{}", server.addr),
+                spec: EpisodeSpec {
+                    level: pb::Level::D1,
+                    rule_set: pb::RuleSet::Physical,
+                    step_limit: Some(40),
+                },
+                cfg,
+                run_dir: run_dir.clone(),
+                seed: 4,
+                max_time: None,
+                max_episodes: Some(24),
+                max_steps: None,
+                checkpoint_every: Duration::from_secs(3600),
+                progress_every: Duration::from_secs(3600),
+                resume: false,
+                verbose: false,
+            },
+            Arc::new(AtomicBool::new(false)),
+        )
+        .unwrap();
+        assert_eq!(summary.stopped_by, "episode budget", "{name}");
+        assert!(
+            summary.progress.updates > 0,
+            "{name}: {:?}",
+            summary.progress
+        );
+        assert_eq!(summary.progress.belief_updates > 0, name != "off", "{name}");
+        let _ = std::fs::remove_dir_all(&run_dir);
+    }
+}
