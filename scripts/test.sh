@@ -1,16 +1,34 @@
 #!/usr/bin/env bash
 # Every test of the project, from a fresh clone on a fresh machine: the README's test command
-# and the whole of CI (.ci/run calls this and nothing else).
+# and the whole of CI (.ci/run calls this and nothing else). It installs what it needs: the
+# browser for the web-view test (Debian's chromium), the Python client's virtual environment,
+# and torch==2.13.0 from PyPI for the agent.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+root="$(pwd)"
 
 step() { printf '\n==> %s\n' "$*"; }
 
-step "format"
+step "format (every crate)"
 cargo fmt --all -- --check
 
-step "lint (proto, server, tests)"
+if [ -x scripts/setup-browser.sh ]; then
+  step "browser for the web-view test"
+  scripts/setup-browser.sh
+fi
+
+step "lint: proto, server, tests (no torch needed)"
 cargo clippy --all-targets -- -D warnings
 
-step "Rust tests (proto, server, tests), benches in quick mode"
+step "Rust tests: proto, server, tests; benches in smoke mode"
 cargo test --all-targets
+
+step "Python client against the real server"
+cargo build --release -p explorer-server
+EXPLORER_SERVER_BIN="$root/target/release/explorer-server" client-py/scripts/test.sh
+
+step "agent: torch, lint, tests (with an in-process server)"
+scripts/setup-torch.sh
+eval "$(scripts/setup-torch.sh --env)"
+cargo clippy -p explorer-agent --all-targets -- -D warnings
+cargo test -p explorer-agent
