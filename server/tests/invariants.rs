@@ -79,7 +79,9 @@ proptest! {
             if let Some(t) = r.observation.track {
                 prop_assert!(t.zeta >= params.zeta_min - 1e-15 && t.zeta <= 1.0, "zeta {}", t.zeta);
             }
-            prop_assert!(r.observation.to_vector().iter().all(|c| c.is_finite()));
+            let v = r.observation.to_vector();
+            prop_assert!(v.iter().all(|c| c.is_finite()));
+            prop_assert!(v[..3].iter().all(|c| (0.0..=1.0).contains(c)), "own position {:?}", &v[..3]);
             prop_assert!(r.reward.is_finite());
             let terms = r.info.reward_terms;
             prop_assert!(terms.boundary <= 0.0 && terms.boundary >= es_floor - 1e-12, "esR {}", terms.boundary);

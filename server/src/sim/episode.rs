@@ -8,7 +8,7 @@ use std::fmt;
 
 use super::collision::{bodies_collide, closest_point_on_segment};
 use super::entity::{AxisMode, Entity, EntityKind, Kinematics, Mobility, Radar, Signature};
-use super::geometry::{angle_between, direction, MapPoint, Vec3};
+use super::geometry::{angle_between, direction, MapPoint, Vec3, H_MAX, H_MIN};
 use super::maneuver::{action_direction, maneuver};
 use super::observation::{Observation, TrackObservation, Truth};
 use super::params::{CollisionSampling, Params, RuleSet};
@@ -389,7 +389,10 @@ impl Episode {
     /// Sec. 7: the attacker's observation, drawing the measurement noise of its track.
     fn observe(&mut self) -> Observation {
         let own = self.entities[ATTACKER].kinematics;
-        let own_map = MapPoint::from_world(&own.position);
+        let mut own_map = MapPoint::from_world(&own.position);
+        // h = |p| − R_e of a state clipped to a face can round to 1e-12 outside the band;
+        // the observation reports the band the state was clipped to (Eq. 20 stays in [0, 1]).
+        own_map.h = own_map.h.clamp(H_MIN, H_MAX);
         let track = self.entities[ATTACKER].radar.as_ref().and_then(|r| {
             let t = r.track?;
             Some((t, r.target))
