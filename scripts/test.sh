@@ -25,7 +25,7 @@ cargo test --all-targets
 
 step "Python client against the real server"
 cargo build --release -p explorer-server
-EXPLORER_SERVER_BIN="$root/target/release/explorer-server" client-py/scripts/test.sh
+EXPLORER_SERVER_BIN="${CARGO_TARGET_DIR:-$root/target}/release/explorer-server" client-py/scripts/test.sh
 
 step "agent: torch, lint, tests (with an in-process server)"
 scripts/setup-torch.sh

@@ -5,8 +5,10 @@
 //! - [`cli`]: the `explorer-server` command line.
 //! - [`render`]: frames of the paper's Fig. 1 layout, as PNG and animated GIF.
 //! - [`service`]: the `explorer.v1` gRPC service and server.
+//! - [`web`]: the live web view of the episodes (`serve --web-addr`).
 
 pub mod cli;
 pub mod render;
 pub mod service;
 pub mod sim;
+pub mod web;

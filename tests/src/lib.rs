@@ -22,6 +22,8 @@ pub struct TestServer {
     pub addr: SocketAddr,
     /// Where its metrics are served, if they are.
     pub metrics_addr: Option<SocketAddr>,
+    /// Where its web view is served, if it is.
+    pub web_addr: Option<SocketAddr>,
     shutdown: Option<oneshot::Sender<()>>,
     handle: Option<JoinHandle<Result<(), ServeError>>>,
 }
@@ -29,15 +31,20 @@ pub struct TestServer {
 impl TestServer {
     /// Starts a server with `config` on 127.0.0.1:0.
     pub async fn start(config: ServerConfig) -> TestServer {
-        Self::start_inner(config, false).await
+        Self::start_inner(config, false, false).await
     }
 
     /// Starts a server with `config` and a metrics endpoint, both on 127.0.0.1:0.
     pub async fn start_with_metrics(config: ServerConfig) -> TestServer {
-        Self::start_inner(config, true).await
+        Self::start_inner(config, true, false).await
     }
 
-    async fn start_inner(config: ServerConfig, metrics: bool) -> TestServer {
+    /// Starts a server with `config` and the web view, both on 127.0.0.1:0.
+    pub async fn start_with_web(config: ServerConfig) -> TestServer {
+        Self::start_inner(config, false, true).await
+    }
+
+    async fn start_inner(config: ServerConfig, metrics: bool, web: bool) -> TestServer {
         let listener = TcpListener::bind("127.0.0.1:0").await.expect("bind");
         let addr = listener.local_addr().expect("local addr");
         let metrics_listener = if metrics {
@@ -50,13 +57,26 @@ impl TestServer {
             None
         };
         let metrics_addr = metrics_listener.as_ref().map(|l| l.local_addr().unwrap());
+        let web_listener = if web {
+            Some(TcpListener::bind("127.0.0.1:0").await.expect("bind web"))
+        } else {
+            None
+        };
+        let web_addr = web_listener.as_ref().map(|l| l.local_addr().unwrap());
         let (tx, rx) = oneshot::channel::<()>();
-        let handle = tokio::spawn(service::run(config, listener, metrics_listener, async {
-            let _ = rx.await;
-        }));
+        let handle = tokio::spawn(service::run_with_web(
+            config,
+            listener,
+            metrics_listener,
+            web_listener,
+            async {
+                let _ = rx.await;
+            },
+        ));
         TestServer {
             addr,
             metrics_addr,
+            web_addr,
             shutdown: Some(tx),
             handle: Some(handle),
         }
@@ -205,14 +225,25 @@ pub fn bits(values: &[f64]) -> Vec<u64> {
 
 /// Fetches `GET /metrics` from `addr` over plain HTTP/1.1 and returns the body.
 pub async fn scrape(addr: SocketAddr) -> String {
+    let (status, body) = http_get(addr, "/metrics").await;
+    assert_eq!(status, 200, "{body}");
+    body
+}
+
+/// Fetches `GET path` from `addr` over plain HTTP/1.1; returns the status code and the body.
+pub async fn http_get(addr: SocketAddr, path: &str) -> (u16, String) {
     use tokio::io::{AsyncReadExt, AsyncWriteExt};
     let mut s = tokio::net::TcpStream::connect(addr).await.expect("connect");
-    s.write_all(b"GET /metrics HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n")
-        .await
-        .expect("write");
-    let mut out = String::new();
-    s.read_to_string(&mut out).await.expect("read");
+    let request = format!("GET {path} HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n");
+    s.write_all(request.as_bytes()).await.expect("write");
+    let mut out = Vec::new();
+    s.read_to_end(&mut out).await.expect("read");
+    let out = String::from_utf8_lossy(&out);
     let (head, body) = out.split_once("\r\n\r\n").expect("an HTTP response");
-    assert!(head.starts_with("HTTP/1.1 200"), "{head}");
-    body.to_owned()
+    let status = head
+        .split(' ')
+        .nth(1)
+        .and_then(|c| c.parse().ok())
+        .unwrap_or_else(|| panic!("a status line in {head}"));
+    (status, body.to_owned())
 }

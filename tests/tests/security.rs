@@ -135,7 +135,8 @@ async fn health_and_reflection_list_every_method() {
             "Restore",
             "GetState",
             "CloseEpisode",
-            "ListEpisodes"
+            "ListEpisodes",
+            "Render"
         ]
     );
     server.stop().await.unwrap();

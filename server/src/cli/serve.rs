@@ -38,6 +38,10 @@ pub struct ServeArgs {
     /// Serve Prometheus metrics at http://ADDR/metrics (off when absent).
     #[arg(long, env = "EXPLORER_METRICS_ADDR")]
     pub metrics_addr: Option<String>,
+    /// Serve the live web view (episode list, live canvas, replay) at http://ADDR/ (off when
+    /// absent), e.g. 127.0.0.1:8080. Plain HTTP without authentication: keep it on loopback.
+    #[arg(long, env = "EXPLORER_WEB_ADDR")]
+    pub web_addr: Option<String>,
     /// PEM certificate chain for TLS (rustls); needs --tls-key.
     #[arg(long, env = "EXPLORER_TLS_CERT", requires = "tls_key")]
     pub tls_cert: Option<PathBuf>,
@@ -66,6 +70,8 @@ pub struct ServeSettings {
     pub addr: SocketAddr,
     /// Where to serve metrics, if anywhere.
     pub metrics_addr: Option<SocketAddr>,
+    /// Where to serve the web view, if anywhere.
+    pub web_addr: Option<SocketAddr>,
     /// The server's configuration.
     pub config: ServerConfig,
 }
@@ -105,6 +111,11 @@ impl TryFrom<ServeArgs> for ServeSettings {
             .metrics_addr
             .as_deref()
             .map(|m| address("--metrics-addr", m))
+            .transpose()?;
+        let web_addr = a
+            .web_addr
+            .as_deref()
+            .map(|w| address("--web-addr", w))
             .transpose()?;
         if a.max_episodes == 0 {
             return Err(CliError::Flag(
@@ -168,6 +179,7 @@ impl TryFrom<ServeArgs> for ServeSettings {
         Ok(ServeSettings {
             addr,
             metrics_addr,
+            web_addr,
             config: ServerConfig {
                 limits: Limits {
                     max_episodes: a.max_episodes,
@@ -208,13 +220,25 @@ pub fn run_serve(settings: ServeSettings) -> Result<(), CliError> {
             ),
             None => None,
         };
+        let web = match settings.web_addr {
+            Some(w) => Some(
+                tokio::net::TcpListener::bind(w)
+                    .await
+                    .map_err(|e| CliError::Flag(format!("--web-addr {w}: {e}")))?,
+            ),
+            None => None,
+        };
+        if settings.web_addr.is_some_and(|w| !w.ip().is_loopback()) {
+            tracing::warn!(web_addr = ?settings.web_addr, "the web view listens beyond loopback: it has no authentication, anyone who can reach it sees every episode");
+        }
         if !settings.addr.ip().is_loopback() && settings.config.auth_token.is_none() {
             tracing::warn!(addr = %settings.addr, "listening beyond loopback without --auth-token-file: anyone who can reach it can use it");
         }
-        service::run(
+        service::run_with_web(
             settings.config,
             listener,
             metrics,
+            web,
             service::shutdown_signal(),
         )
         .await?;
@@ -244,6 +268,7 @@ mod tests {
         let s = settings(&[]).unwrap();
         assert_eq!(s.addr, "127.0.0.1:50051".parse().unwrap());
         assert_eq!(s.metrics_addr, None);
+        assert_eq!(s.web_addr, None, "the web view is off by default");
         assert_eq!(s.config.limits.max_episodes, 1024);
         assert_eq!(s.config.limits.max_batch, 1024);
         assert_eq!(s.config.limits.idle_timeout, Some(Duration::from_secs(600)));
@@ -255,6 +280,7 @@ mod tests {
         for (args, flag) in [
             (&["--addr", "localhost"][..], "--addr"),
             (&["--max-episodes", "0"][..], "--max-episodes"),
+            (&["--web-addr", "localhost:8080"][..], "--web-addr"),
             (&["--idle-timeout=-1"][..], "--idle-timeout"),
             (&["--idle-timeout", "NaN"][..], "--idle-timeout"),
             (&["--max-batch", "100000"][..], "--max-batch"),

@@ -226,6 +226,9 @@ fn step_all(work: Vec<Work>, mode: AutoReset, full: bool) -> Vec<Outcome> {
             let outcome = catch_unwind(AssertUnwindSafe(|| {
                 step_item(&mut w.episode, w.action, mode, full)
             }));
+            if outcome.is_err() {
+                w.episode.discard();
+            }
             (w.index, outcome)
         })
         .collect()

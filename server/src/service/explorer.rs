@@ -25,6 +25,7 @@ use super::registry::Registry;
 use super::spec::Specs;
 use super::status::ServiceError;
 use super::stream;
+use crate::render::{render_png, Scene, FRAME_HEIGHT, FRAME_WIDTH};
 use crate::sim::{derive_seed, Episode, Level, Params, RuleSet};
 
 /// The limits a service enforces.
@@ -159,6 +160,30 @@ impl Shared {
             })
     }
 
+    /// The scene of episode `id` now, with its recorded trajectory and its id as the caption.
+    /// Only copies are made under the episode's lock; drawing happens outside it.
+    pub fn scene(&self, id: &str, field: &str) -> Result<Scene, ServiceError> {
+        let slot = self.registry.get(id, field)?;
+        let guard = slot.lock();
+        Ok(Scene::new(&guard, guard.trail()).with_caption(id))
+    }
+
+    /// Render: the episode drawn now, as a PNG. Drawing runs on the blocking pool, away from
+    /// the threads that serve steps.
+    pub async fn render(&self, r: pb::RenderRequest) -> Result<pb::RenderResponse, ServiceError> {
+        let scene = self.scene(&r.episode_id, "episode_id")?;
+        let step = scene.step;
+        let png = tokio::task::spawn_blocking(move || render_png(&scene))
+            .await
+            .map_err(|_| ServiceError::Internal("the renderer stopped without a frame".into()))?;
+        Ok(pb::RenderResponse {
+            png,
+            width: FRAME_WIDTH,
+            height: FRAME_HEIGHT,
+            step,
+        })
+    }
+
     fn server_info(&self) -> pb::GetServerInfoResponse {
         let mut capabilities = vec![
             "step_batch",
@@ -171,6 +196,7 @@ impl Shared {
             "get_state",
             "health",
             "reflection",
+            "render",
         ];
         capabilities.extend(self.extra_capabilities.iter().copied());
         let limits = &self.limits;
@@ -429,6 +455,15 @@ impl pb::explorer_server::Explorer for ExplorerService {
             Ok(pb::CloseEpisodeResponse {})
         })
         .await
+    }
+
+    async fn render(
+        &self,
+        request: Request<pb::RenderRequest>,
+    ) -> Result<Response<pb::RenderResponse>, Status> {
+        let r = request.into_inner();
+        self.call("Render", &r.episode_id.clone(), self.shared.render(r))
+            .await
     }
 
     async fn list_episodes(

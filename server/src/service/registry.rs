@@ -1,6 +1,7 @@
 //! The episode table: ids, the episode cap, per-episode locks and idle eviction. Each episode
 //! has its own mutex, so steps of different episodes never wait on each other; the table's
-//! own lock is held only to look an id up, insert or remove.
+//! own lock is held only to look an id up, insert or remove. Beside each episode, under the
+//! same lock, lives the trajectory recorded of it for the display ([`EpisodeGuard`]).
 
 use std::collections::HashMap;
 use std::panic::{catch_unwind, AssertUnwindSafe};
@@ -8,21 +9,124 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, RwLock};
 
 use parking_lot::Mutex;
+use std::ops::{Deref, DerefMut};
 use std::time::{Duration, Instant};
 
 use super::status::ServiceError;
+use crate::render::TrajectoryRecorder;
 use crate::sim::{splitmix64, Episode};
 
-/// An owned, sendable lock on an episode.
-pub type OwnedEpisodeGuard = parking_lot::ArcMutexGuard<parking_lot::RawMutex, Episode>;
+/// Most samples recorded of one episode between resets (a D3 episode has 4001; a sample is
+/// 72 bytes, so at most 590 kB an episode): a client that sets a huge step limit cannot grow
+/// the server's memory without bound. Past it the trajectory stops growing until the next
+/// reset; the current state is always shown.
+pub const TRAIL_CAP: usize = 1 << 13;
+
+/// An episode and the trajectory recorded of it, behind one lock.
+#[derive(Debug)]
+pub struct Held {
+    episode: Episode,
+    trail: TrajectoryRecorder,
+    /// Counts the recordings, so that a watcher sees any change (a reset included).
+    version: u64,
+}
+
+impl Held {
+    fn new(episode: Episode) -> Held {
+        let mut held = Held {
+            episode,
+            trail: TrajectoryRecorder::new(),
+            version: 0,
+        };
+        held.record();
+        held
+    }
+
+    /// Records the episode's current state: a push of one sample (or a truncation after a
+    /// reset or a restore).
+    fn record(&mut self) {
+        let full = self.trail.samples().len() >= TRAIL_CAP
+            && self
+                .trail
+                .latest()
+                .is_some_and(|s| s.step < self.episode.steps());
+        if !full {
+            self.trail.record(&self.episode);
+        }
+        self.version += 1;
+    }
+}
+
+/// An owned, sendable lock on an episode (a StepBatch locks on one thread and steps on
+/// others). It derefs to the episode; once the episode has been borrowed mutably, dropping
+/// the guard records the episode's state in its trajectory. That makes the guard the one
+/// place where every change of state (create, reset, step, batch, stream, restore) is
+/// recorded.
+pub struct EpisodeGuard {
+    held: parking_lot::ArcMutexGuard<parking_lot::RawMutex, Held>,
+    changed: bool,
+}
+
+/// The guard a StepBatch holds.
+pub type OwnedEpisodeGuard = EpisodeGuard;
+
+impl std::fmt::Debug for EpisodeGuard {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("EpisodeGuard")
+            .field("step", &self.held.episode.steps())
+            .field("changed", &self.changed)
+            .finish_non_exhaustive()
+    }
+}
+
+impl EpisodeGuard {
+    /// The trajectory recorded so far (up to the last release of a changing lock).
+    pub fn trail(&self) -> &TrajectoryRecorder {
+        &self.held.trail
+    }
+
+    /// Counts the recordings of this episode; it changes whenever the episode does.
+    pub fn version(&self) -> u64 {
+        self.held.version
+    }
+
+    /// Forgets that the episode was changed: after a panic inside the model its state is
+    /// unknown (and it is being dropped), so it is not recorded.
+    pub fn discard(&mut self) {
+        self.changed = false;
+    }
+}
+
+impl Deref for EpisodeGuard {
+    type Target = Episode;
+
+    fn deref(&self) -> &Episode {
+        &self.held.episode
+    }
+}
+
+impl DerefMut for EpisodeGuard {
+    fn deref_mut(&mut self) -> &mut Episode {
+        self.changed = true;
+        &mut self.held.episode
+    }
+}
+
+impl Drop for EpisodeGuard {
+    fn drop(&mut self) {
+        if self.changed {
+            self.held.record();
+        }
+    }
+}
 
 /// One held episode.
 #[derive(Debug)]
 pub struct Slot {
     /// The numeric part of the id.
     number: u64,
-    /// The episode; locked for every use.
-    episode: Arc<Mutex<Episode>>,
+    /// The episode and its trajectory; locked for every use.
+    held: Arc<Mutex<Held>>,
     /// When the episode was last touched, ns since the registry's start.
     last_touch: AtomicU64,
     /// Steps taken on it since creation, over all resets.
@@ -47,14 +151,17 @@ impl Slot {
 
     /// Locks the episode. (parking_lot's mutex has no poisoning; every use of the model runs
     /// under `catch_unwind` and drops a panicked episode instead.)
-    pub fn lock(&self) -> parking_lot::MutexGuard<'_, Episode> {
-        self.episode.lock()
+    pub fn lock(&self) -> EpisodeGuard {
+        self.lock_owned()
     }
 
     /// Locks the episode with a guard that owns its reference and may move between threads
     /// (a StepBatch locks on one thread and steps on others).
     pub fn lock_owned(&self) -> OwnedEpisodeGuard {
-        self.episode.lock_arc()
+        EpisodeGuard {
+            held: self.held.lock_arc(),
+            changed: false,
+        }
     }
 }
 
@@ -152,7 +259,7 @@ impl Registry {
             number,
             Arc::new(Slot {
                 number,
-                episode: Arc::new(Mutex::new(episode)),
+                held: Arc::new(Mutex::new(Held::new(episode))),
                 last_touch: AtomicU64::new(self.now()),
                 total_steps: AtomicU64::new(0),
             }),
@@ -183,6 +290,12 @@ impl Registry {
             .ok_or_else(|| ServiceError::NotFound { id: id.to_owned() })?;
         slot.last_touch.store(self.now(), Ordering::Relaxed);
         Ok(slot)
+    }
+
+    /// The slot of `id` if it is held, without touching it: a watcher (the web view) must not
+    /// keep an episode from being evicted.
+    pub fn peek(&self, id: &str) -> Option<Arc<Slot>> {
+        self.parse_id(id).and_then(|n| self.read().get(&n).cloned())
     }
 
     /// The slots of many ids under one look-up of the table, each touched; `field(i)` is the
@@ -235,6 +348,7 @@ impl Registry {
         match catch_unwind(AssertUnwindSafe(|| f(&mut guard))) {
             Ok(result) => result,
             Err(_) => {
+                guard.discard();
                 drop(guard);
                 self.remove_number(slot.number);
                 Err(ServiceError::Internal(format!(
@@ -353,6 +467,49 @@ mod tests {
         assert!(matches!(e, ServiceError::Internal(_)));
         assert!(r.get(&a, "episode_id").is_err());
         assert!(r.get(&b, "episode_id").is_ok());
+    }
+
+    #[test]
+    fn every_change_is_recorded_up_to_the_cap() {
+        let r = Registry::new(2);
+        let params = Params {
+            step_limit: 20_000,
+            ..Params::default()
+        };
+        let a = r.insert(Episode::new(params, 3).unwrap()).unwrap();
+        let slot = r.get(&a, "episode_id").unwrap();
+        assert_eq!(
+            slot.lock().trail().samples().len(),
+            1,
+            "the reset is recorded"
+        );
+        let step = |ep: &mut Episode| {
+            ep.step([0.3, 0.0])
+                .map(|_| ())
+                .map_err(|error| ServiceError::Sim { error, field: None })
+        };
+        r.with(&a, "episode_id", step).unwrap();
+        {
+            let guard = slot.lock();
+            assert_eq!(guard.trail().latest().map(|s| s.step), Some(1));
+        }
+        // A read leaves the trajectory as it was.
+        let version = slot.lock().version();
+        assert_eq!(slot.lock().version(), version);
+        for _ in 0..TRAIL_CAP + 10 {
+            r.with(&a, "episode_id", step).unwrap();
+        }
+        {
+            let guard = slot.lock();
+            assert_eq!(guard.trail().samples().len(), TRAIL_CAP);
+            assert!(guard.steps() as usize > TRAIL_CAP);
+        }
+        r.with(&a, "episode_id", |ep| {
+            ep.reset(None);
+            Ok(())
+        })
+        .unwrap();
+        assert_eq!(slot.lock().trail().samples().len(), 1);
     }
 
     #[test]

@@ -87,6 +87,17 @@ pub async fn run(
     metrics_listener: Option<TcpListener>,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), ServeError> {
+    run_with_web(config, listener, metrics_listener, None, shutdown).await
+}
+
+/// [`run`], and the live web view ([`crate::web`]) on `web_listener` when one is given.
+pub async fn run_with_web(
+    config: ServerConfig,
+    listener: TcpListener,
+    metrics_listener: Option<TcpListener>,
+    web_listener: Option<TcpListener>,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> Result<(), ServeError> {
     let addr: SocketAddr = listener.local_addr()?;
     let metrics = Arc::new(Metrics::new());
     let (drain_tx, drain_rx) = watch::channel(false);
@@ -159,6 +170,17 @@ pub async fn run(
             }
         });
         tracing::info!(%metrics_addr, "metrics on http://{metrics_addr}/metrics");
+    }
+
+    if let Some(listener) = web_listener {
+        let web_addr = listener.local_addr()?;
+        let shared = Arc::clone(&shared);
+        tokio::spawn(async move {
+            if let Err(e) = crate::web::serve_web(listener, shared).await {
+                tracing::error!(error = %e, "web view failed");
+            }
+        });
+        tracing::info!(%web_addr, "web view on http://{web_addr}/");
     }
 
     let signal = {

@@ -1,0 +1,231 @@
+"""``ExplorerEnv``: one server-side Explorer episode as a ``gymnasium.Env``.
+
+    import gymnasium as gym
+    import explorer_client  # registers Explorer-D0-v1 … Explorer-D3-v1
+
+    env = gym.make("Explorer-D0-v1", address="127.0.0.1:50051")
+    obs, info = env.reset(seed=7)
+    obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+
+The server owns the episode and its random generator: ``reset(seed=s)`` reseeds it (same seed
+and same actions ⇒ bit-identical trajectory), ``reset()`` continues its stream. ``terminated``
+means ``destroyed`` or ``located``, ``truncated`` means ``timeout`` (the server's step limit:
+no ``TimeLimit`` wrapper is needed, and the registered ids add none).
+
+Rendering: ``metadata["render_modes"]`` is ``["rgb_array"]`` only when the server lists
+``"render"`` among its capabilities (and the client's stubs have the Render RPC); otherwise it
+is empty and ``render_mode="rgb_array"`` is refused. ``render()`` returns the server's frame
+(the paper's Fig. 1 view, decoded from PNG with Pillow, the ``render`` extra) through
+:meth:`ExplorerClient.render_frame`. Frames are never drawn on the client.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Mapping, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+import numpy.typing as npt
+from gymnasium import spaces
+
+from ._proto import explorer_pb2 as pb
+from ._views import VECTOR_BYTES, StepResponseView
+from ._wire import StepEncoder
+from .client import ExplorerClient
+from .errors import ExplorerError
+from .local_server import LocalServer
+from .observation import ObservationMode, info_dict, observation_array, observation_space
+from .types import Level, RuleSet
+
+__all__ = ["ExplorerEnv", "render_modes_of"]
+
+RENDER_CAPABILITY = "render"
+"""The GetServerInfo capability that says the server renders frames."""
+
+
+def render_modes_of(client: ExplorerClient) -> list[str]:
+    """``["rgb_array"]`` when the server can render and this client's stubs can ask it to."""
+    can_ask = "Render" in pb.DESCRIPTOR.services_by_name["Explorer"].methods_by_name
+    return ["rgb_array"] if can_ask and RENDER_CAPABILITY in client.server_info().capabilities else []
+
+
+def connect(
+    address: str | None, client: ExplorerClient | None, client_kwargs: Mapping[str, Any]
+) -> tuple[ExplorerClient, bool, LocalServer | None]:
+    """The client to use, whether the caller owns it, and a local server it started.
+
+    ``address="local"`` starts a :class:`LocalServer` that lives as long as the environment.
+    """
+    if client is not None:
+        if address is not None or client_kwargs:
+            raise ValueError("give either client or address/connection options, not both")
+        return client, False, None
+    server = None
+    if address == "local":
+        server = LocalServer().start()
+        address = server.address
+    try:
+        return ExplorerClient(address, **client_kwargs), True, server
+    except BaseException:
+        if server is not None:
+            server.stop()
+        raise
+
+
+class ExplorerEnv(gym.Env[npt.NDArray[Any], npt.NDArray[Any]]):
+    """One Explorer episode on a server.
+
+    Args:
+        level: ``"D0"`` … ``"D3"`` (the registered ids set it).
+        address: the server's ``host:port`` (default ``$EXPLORER_ADDRESS`` or
+            ``127.0.0.1:50051``), or ``"local"`` to start a :class:`LocalServer` for this env.
+        client: an existing :class:`ExplorerClient` to share (not closed by :meth:`close`).
+        rule_set: ``"paper"`` (default) or ``"physical"``.
+        overrides: parameter overrides by the proto's names, e.g. ``{"located_after": 50}``.
+        custom_timing: ``(tau, step_limit)`` instead of ``level``.
+        privileged_info: put the true displacement, distance and behaviour angle in ``info``.
+        observation: ``"vector"`` (Eq. 20, ``Box(9)``) or ``"rich"`` (``Box(14)``: plus
+            ``target_tracked``, own velocity / V_max and ζ; see :mod:`explorer_client.observation`).
+        dtype: dtype of observations and actions (float32, as most RL libraries expect).
+        seed: seed of the episode's creation (``reset(seed=...)`` reseeds anyway).
+        render_mode: ``None``, or ``"rgb_array"`` where the server renders.
+        timeout, token, tls, ...: passed to :class:`ExplorerClient` when ``client`` is not given.
+    """
+
+    metadata: dict[str, Any] = {"render_modes": [], "render_fps": 4}
+
+    def __init__(
+        self,
+        level: Level | str | int = "D0",
+        *,
+        address: str | None = None,
+        client: ExplorerClient | None = None,
+        rule_set: RuleSet | str | int | None = None,
+        overrides: Mapping[str, Any] | None = None,
+        custom_timing: tuple[float, int] | None = None,
+        privileged_info: bool = False,
+        observation: ObservationMode = "vector",
+        dtype: type[np.floating[Any]] = np.float32,
+        seed: int | None = None,
+        render_mode: str | None = None,
+        **client_kwargs: Any,
+    ) -> None:
+        super().__init__()
+        self._client, self._owns_client, self._server = connect(address, client, client_kwargs)
+        self.episode_id: str | None = None
+        try:
+            modes = render_modes_of(self._client)
+            self.metadata = {**type(self).metadata, "render_modes": modes}
+            if render_mode is not None and render_mode not in modes:
+                raise ValueError(
+                    f"render_mode={render_mode!r} is not available: this server offers "
+                    f"{modes or 'no rendering'} (its capabilities lack 'render')"
+                )
+            if render_mode == "rgb_array":
+                try:
+                    import PIL  # noqa: F401
+                except ImportError as e:
+                    raise ImportError("render_mode='rgb_array' needs Pillow: pip install 'explorer-client[render]'") from e
+            self.render_mode = render_mode
+            self._mode: ObservationMode = observation
+            self._dtype = np.dtype(dtype)
+            description, first = self._client.create(
+                None if custom_timing is not None else level,
+                rule_set=rule_set,
+                seed=seed,
+                overrides=overrides,
+                custom_timing=custom_timing,
+                privileged_info=privileged_info,
+            )
+            self.episode_id = description.episode_id
+            self.description = description
+            self.metadata["render_fps"] = 1.0 / float(description.parameters["tau"])
+            self._v_max = float(description.parameters["v_max"])
+            self.observation_space = observation_space(description.observation_spec, observation, dtype)
+            aspec = description.action_spec
+            self.action_space = spaces.Box(
+                low=aspec.minimum.astype(dtype), high=aspec.maximum.astype(dtype), shape=aspec.shape, dtype=dtype
+            )
+        except BaseException:
+            self.close()
+            raise
+        self._encoder = StepEncoder(self.episode_id)
+        self._step_raw = self._client._raw_unary("Step", None)
+        self._stub = self._client._stub
+
+    @property
+    def client(self) -> ExplorerClient:
+        return self._client
+
+    def _observation(self, msg: Any) -> npt.NDArray[np.floating[Any]]:
+        return observation_array(msg, self._mode, self._v_max, self._dtype)
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[npt.NDArray[np.floating[Any]], dict[str, Any]]:
+        """Start a new episode; with ``seed`` the server's generator is reseeded.
+
+        ``options`` is accepted for API compatibility; no option is defined yet, and an unknown
+        one is an error rather than silently ignored.
+        """
+        super().reset(seed=seed)
+        if options:
+            raise ValueError(f"ExplorerEnv.reset has no options; got {sorted(options)}")
+        assert self.episode_id is not None
+        req = pb.ResetRequest(episode_id=self.episode_id)
+        if seed is not None:
+            req.seed = int(seed) & 0xFFFF_FFFF_FFFF_FFFF
+        reply = self._client._call("Reset", self._stub.Reset, req, self._client.timeout)
+        r = reply.reset
+        return self._observation(r.observation), info_dict(self.episode_id, r.observation, r.info)
+
+    def step(
+        self, action: npt.ArrayLike
+    ) -> tuple[npt.NDArray[np.floating[Any]], SupportsFloat, bool, bool, dict[str, Any]]:
+        """One operating cycle. Stepping an ended episode raises
+        :class:`~explorer_client.errors.FailedPrecondition` until :meth:`reset`."""
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape == (2,):
+            request = self._encoder.encode(float(a[0]), float(a[1]))
+            data = self._client._call("Step", self._step_raw, request, self._client.timeout)
+            reply = StepResponseView.FromString(data)
+            if len(reply.result.observation.vector) != VECTOR_BYTES:
+                reply = pb.StepResponse.FromString(data)  # not one packed chunk: the general way
+        else:
+            # Not two values: let the server refuse it in its own words (INVALID_ARGUMENT).
+            req = pb.StepRequest(episode_id=self.episode_id, action=a.tolist())
+            reply = self._client._call("Step", self._stub.Step, req, self._client.timeout)
+        r = reply.result
+        assert self.episode_id is not None
+        return (
+            self._observation(r.observation),
+            r.reward,
+            r.terminated,
+            r.truncated,
+            info_dict(self.episode_id, r.observation, r.info),
+        )
+
+    def render(self) -> npt.NDArray[np.uint8] | None:
+        """The server's RGB frame when ``render_mode == "rgb_array"``; ``None`` otherwise."""
+        if self.render_mode is None:
+            return None
+        assert self.episode_id is not None
+        return self._client.render_frame(self.episode_id)
+
+    def close(self) -> None:
+        """Close the episode on the server, then the client and local server this env owns."""
+        client = getattr(self, "_client", None)
+        if client is not None and not client.closed:
+            if self.episode_id is not None and not self._owns_client:
+                try:
+                    client.close_episode(self.episode_id, timeout=5.0)
+                except ExplorerError:
+                    pass  # already gone (evicted, server stopped): nothing to release
+            if self._owns_client:
+                client.close()  # closes the episodes it owns, this one included
+        self.episode_id = None
+        server = getattr(self, "_server", None)
+        if server is not None:
+            server.stop()
+            self._server = None
+        super().close()

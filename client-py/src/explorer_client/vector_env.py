@@ -1,0 +1,439 @@
+"""``ExplorerVectorEnv``: N server-side episodes stepped by one StepBatch call per step.
+
+    envs = gym.make_vec("Explorer-D0-v1", num_envs=64, address="127.0.0.1:50051")
+    obs, infos = envs.reset(seed=0)          # sub-env i is seeded with 0 + i
+    obs, rewards, terminated, truncated, infos = envs.step(envs.action_space.sample())
+
+Autoreset (``metadata["autoreset_mode"]``, a ``gymnasium.vector.AutoresetMode``) is done by the
+server, in the mode of the same name, so no extra round trip is needed:
+
+``AutoresetMode.NEXT_STEP`` (default; Gymnasium's own default)
+    Server mode ``AUTO_RESET_NEXT_STEP``. The step that ends a sub-episode returns its final
+    observation, reward and ``terminated``/``truncated`` as usual: the final observation *is*
+    ``obs[i]`` of that step. On the next ``step`` that sub-env's action is ignored and it is
+    reset (without reseeding: its generator continues): ``obs[i]`` is the first observation,
+    ``rewards[i] = 0``, ``terminated[i] = truncated[i] = False`` and ``infos`` hold the reset's
+    info.
+``AutoresetMode.SAME_STEP``
+    Server mode ``AUTO_RESET_SAME_STEP``. The step that ends a sub-episode returns the reward,
+    ``terminated`` and ``truncated`` of the final transition but ``obs[i]`` is already the
+    first observation of the next episode; the final observation and info are in
+    ``infos["final_obs"][i]`` (an object array, ``None`` elsewhere) and
+    ``infos["final_info"]`` (masked by ``infos["_final_obs"]`` / ``infos["_final_info"]``),
+    exactly as Gymnasium's ``SyncVectorEnv`` in this mode.
+``AutoresetMode.DISABLED``
+    Server mode ``AUTO_RESET_OFF``. Stepping a sub-env whose episode ended raises
+    :class:`~explorer_client.errors.FailedPrecondition` (and steps none: StepBatch is all or
+    nothing); reset ended sub-envs with ``reset(options={"reset_mask": mask})``.
+
+``infos`` follow Gymnasium's vector convention: each key of the single env's info maps to an
+array over sub-envs, with a boolean mask under ``"_" + key``.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal, Mapping, Sequence
+
+import numpy as np
+import numpy.typing as npt
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from ._proto import explorer_pb2 as pb
+from ._views import StepBatchResponseView, vectors_from_bytes
+from ._wire import StepBatchEncoder
+from .client import ExplorerClient
+from .env import connect, render_modes_of
+from .errors import ExplorerError
+from .local_server import LocalServer
+from .observation import OUTCOME_LABELS, ObservationMode, observation_space
+from .types import AutoReset, CollisionSampling, Level, RuleSet
+
+__all__ = ["ExplorerVectorEnv"]
+
+_SERVER_MODE: dict[AutoresetMode, AutoReset] = {
+    AutoresetMode.NEXT_STEP: AutoReset.NEXT_STEP,
+    AutoresetMode.SAME_STEP: AutoReset.SAME_STEP,
+    AutoresetMode.DISABLED: AutoReset.OFF,
+}
+_SAMPLING_LABELS: dict[int, str] = {int(c): c.name.lower() for c in CollisionSampling}
+
+
+InfoLevel = Literal["full", "lean"]
+LEAN_KEYS: tuple[str, ...] = ("step", "outcome", "detection_steps")
+"""The info keys of ``infos="lean"``: what WR and PMC bookkeeping needs (SPEC.md Sec. 10)."""
+
+
+class _BatchDecoder:
+    """Reads StepBatch items (or reset replies) into an observation array and Gymnasium's info
+    columns in one pass over the messages. This is the hot path of ``step``: every attribute
+    read of a protobuf message costs ~40 ns from Python, times the fields, times N, so the
+    observation vectors come through :mod:`explorer_client._views` as raw bytes and
+    ``infos="lean"`` reads three info fields instead of eleven."""
+
+    def __init__(
+        self,
+        mode: ObservationMode,
+        v_max: float,
+        dtype: np.dtype[Any],
+        privileged: bool,
+        episode_ids: Sequence[str],
+        rule_set: str,
+        collision_sampling: str,
+        level: InfoLevel,
+    ) -> None:
+        self.rich = mode == "rich"
+        self.v_max = v_max
+        self.dtype = dtype
+        self.privileged = privileged and level == "full"
+        self.lean = level == "lean"
+        self.episode_ids = np.array(episode_ids, dtype=object)
+        # Fixed by each episode's resolved parameters at creation: the same on every step.
+        self.rule_set = rule_set
+        self.collision_sampling = collision_sampling
+        self._outcomes = np.array([OUTCOME_LABELS[k] for k in range(max(OUTCOME_LABELS) + 1)], dtype=object)
+
+    def _read(self, o: Any, info: Any, acc: "_Acc") -> None:
+        acc.vecs.append(o.vector)
+        if self.lean:
+            acc.ints.extend((info.step, info.outcome, info.detection_steps))
+        else:
+            t = o.target_tracked
+            terms = info.reward_terms
+            acc.ints.extend((info.step, info.outcome, info.detected, info.detection_steps, info.collided, t))
+            acc.floats.extend((terms.boundary, terms.tracking, terms.sacrifice))
+            acc.seeds.append(info.seed)
+        if self.rich:
+            t = o.target_tracked
+            v = o.velocity
+            vm = self.v_max
+            acc.extra.extend((1.0 if t else 0.0, v.x / vm, v.y / vm, v.z / vm, o.track.zeta if t else 0.0))
+        if self.privileged:
+            tr = info.truth
+            d = tr.displacement
+            angle = tr.behaviour_angle if tr.HasField("behaviour_angle") else np.nan
+            acc.truth.extend((d.dx, d.dy, d.dh, tr.distance, angle))
+
+    def _columns(
+        self, rows: npt.NDArray[np.intp] | slice, acc: "_Acc", view: bool
+    ) -> tuple[npt.NDArray[Any], dict[str, npt.NDArray[Any]]] | None:
+        k = len(acc.vecs)
+        if view:
+            obs = vectors_from_bytes(acc.vecs, self.dtype)
+            if obs is None:
+                return None
+        else:
+            obs = np.array([list(v) for v in acc.vecs], dtype=self.dtype).reshape(k, 9)
+        if self.rich:
+            obs = np.hstack([obs, np.array(acc.extra, dtype=self.dtype).reshape(k, 5)])
+        if self.lean:
+            i3 = np.array(acc.ints, dtype=np.int64).reshape(k, 3)
+            return obs, {"step": i3[:, 0].copy(), "outcome": self._outcomes[i3[:, 1]], "detection_steps": i3[:, 2].copy()}
+        i6 = np.array(acc.ints, dtype=np.int64).reshape(k, 6)
+        f3 = np.array(acc.floats, dtype=np.float64).reshape(k, 3)
+        cols: dict[str, npt.NDArray[Any]] = {
+            "episode_id": self.episode_ids[rows],
+            "step": i6[:, 0].copy(),
+            "outcome": self._outcomes[i6[:, 1]],
+            "detected": i6[:, 2].astype(np.bool_),
+            "detection_steps": i6[:, 3].copy(),
+            "collided": i6[:, 4].astype(np.bool_),
+            "target_tracked": i6[:, 5].astype(np.bool_),
+            "reward_boundary": f3[:, 0].copy(),
+            "reward_tracking": f3[:, 1].copy(),
+            "reward_sacrifice": f3[:, 2].copy(),
+            "seed": np.array(acc.seeds, dtype=np.uint64),
+            "rule_set": np.full(k, self.rule_set, dtype=object),
+            "collision_sampling": np.full(k, self.collision_sampling, dtype=object),
+        }
+        if self.privileged:
+            t5 = np.array(acc.truth, dtype=np.float64).reshape(k, 5)
+            cols["true_displacement"] = t5[:, :3].copy()
+            cols["true_distance"] = t5[:, 3].copy()
+            cols["behaviour_angle"] = t5[:, 4].copy()
+        return obs, cols
+
+    def decode_pairs(
+        self, rows: Sequence[int], pairs: Sequence[tuple[Any, Any]], view: bool = False
+    ) -> tuple[npt.NDArray[Any], dict[str, npt.NDArray[Any]]]:
+        """Observations and info columns of the sub-envs ``rows`` from (observation, info)
+        messages of the generated classes (``view=False``) or of the views."""
+        acc = _Acc()
+        for o, info in pairs:
+            self._read(o, info, acc)
+        out = self._columns(np.asarray(rows, dtype=np.intp), acc, view)
+        if out is None:
+            raise ExplorerError("an observation vector is not 9 packed doubles", method="StepBatch")
+        return out
+
+    def decode_step(self, data: bytes) -> tuple[
+        npt.NDArray[Any], npt.NDArray[np.float64], npt.NDArray[np.bool_], npt.NDArray[np.bool_],
+        dict[str, npt.NDArray[Any]], list[int], list[tuple[Any, Any]], bool, int,
+    ]:
+        """A serialized StepBatch reply: observations, rewards, terminated, truncated and info
+        columns of every sub-env; the rows and messages of same-step final transitions, whether
+        those are views, and the number of items."""
+        decoded = self._decode_step(StepBatchResponseView.FromString(data), view=True)
+        if decoded is None:  # a vector not packed in one chunk: read it the slow, general way
+            decoded = self._decode_step(pb.StepBatchResponse.FromString(data), view=False)
+            assert decoded is not None
+        return decoded
+
+    def _decode_step(self, reply: Any, view: bool) -> Any:
+        acc = _Acc()
+        rtt: list[float] = []  # reward, terminated, truncated per item
+        final_rows: list[int] = []
+        finals: list[tuple[Any, Any]] = []
+        read = self._read
+        results = reply.results
+        # The plain layout with full infos is the common case: read it inline, with the list
+        # methods bound once (a method call per item costs as much as several field reads).
+        fast = not (self.rich or self.privileged or self.lean)
+        vec_append, ints_extend, floats_extend = acc.vecs.append, acc.ints.extend, acc.floats.extend
+        seeds_append, rtt_extend = acc.seeds.append, rtt.extend
+        for i, item in enumerate(results):
+            if item.HasField("reset"):
+                rr = item.reset
+                read(rr.observation, rr.info, acc)
+                if item.HasField("result"):  # same-step: the final transition, then the reset
+                    r = item.result
+                    rtt_extend((r.reward, r.terminated, r.truncated))
+                    final_rows.append(i)
+                    finals.append((r.observation, r.info))
+                else:  # next-step: this item was reset instead of stepped
+                    rtt_extend((0.0, False, False))
+            elif fast:
+                r = item.result
+                o = r.observation
+                info = r.info
+                terms = info.reward_terms
+                vec_append(o.vector)
+                ints_extend((info.step, info.outcome, info.detected, info.detection_steps, info.collided, o.target_tracked))
+                floats_extend((terms.boundary, terms.tracking, terms.sacrifice))
+                seeds_append(info.seed)
+                rtt_extend((r.reward, r.terminated, r.truncated))
+            else:
+                r = item.result
+                read(r.observation, r.info, acc)
+                rtt_extend((r.reward, r.terminated, r.truncated))
+        k = len(results)
+        out = self._columns(slice(None), acc, view)
+        if out is None:
+            return None
+        obs, cols = out
+        r3 = np.array(rtt, dtype=np.float64).reshape(k, 3)
+        return obs, r3[:, 0].copy(), r3[:, 1] != 0, r3[:, 2] != 0, cols, final_rows, finals, view, k
+
+
+class _Acc:
+    """Flat lists that one decoding pass appends to."""
+
+    __slots__ = ("vecs", "ints", "floats", "seeds", "extra", "truth")
+
+    def __init__(self) -> None:
+        self.vecs: list[Any] = []
+        self.ints: list[int] = []
+        self.floats: list[float] = []
+        self.seeds: list[int] = []
+        self.extra: list[float] = []
+        self.truth: list[float] = []
+
+
+def _masked(cols: dict[str, npt.NDArray[Any]], mask: npt.NDArray[np.bool_]) -> dict[str, Any]:
+    """Gymnasium's vector info layout: every key with its ``"_" + key`` mask."""
+    out: dict[str, Any] = {}
+    for key, value in cols.items():
+        out[key] = value
+        out["_" + key] = mask.copy()
+    return out
+
+
+def _scatter(cols: dict[str, npt.NDArray[Any]], rows: list[int], n: int) -> dict[str, npt.NDArray[Any]]:
+    """Columns of ``len(rows)`` entries spread into arrays of ``n`` (zeros/None elsewhere)."""
+    out: dict[str, npt.NDArray[Any]] = {}
+    for key, value in cols.items():
+        full = np.full((n, *value.shape[1:]), None, dtype=object) if value.dtype == object else np.zeros((n, *value.shape[1:]), dtype=value.dtype)
+        full[rows] = value
+        out[key] = full
+    return out
+
+
+class ExplorerVectorEnv(VectorEnv[npt.NDArray[np.floating[Any]], npt.NDArray[np.floating[Any]], npt.NDArray[Any]]):
+    """N Explorer episodes on one server, stepped together by StepBatch.
+
+    Args:
+        num_envs: number of sub-envs (at most the server's ``max_batch`` and ``max_episodes``).
+        level, rule_set, overrides, custom_timing, privileged_info, observation, dtype: as
+            :class:`~explorer_client.env.ExplorerEnv`, the same for every sub-env.
+        autoreset_mode: see the module's documentation (a ``gymnasium.vector.AutoresetMode``
+            or its value ``"NextStep"``, ``"SameStep"``, ``"Disabled"``).
+        address, client, **client_kwargs: as :class:`~explorer_client.env.ExplorerEnv`.
+    """
+
+    def __init__(
+        self,
+        num_envs: int,
+        level: Level | str | int = "D0",
+        *,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        address: str | None = None,
+        client: ExplorerClient | None = None,
+        rule_set: RuleSet | str | int | None = None,
+        overrides: Mapping[str, Any] | None = None,
+        custom_timing: tuple[float, int] | None = None,
+        privileged_info: bool = False,
+        observation: ObservationMode = "vector",
+        dtype: type[np.floating[Any]] = np.float32,
+        infos: InfoLevel = "full",
+        render_mode: str | None = None,
+        **client_kwargs: Any,
+    ) -> None:
+        if infos not in ("full", "lean"):
+            raise ValueError(f"infos must be 'full' or 'lean', got {infos!r}")
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be ≥ 1, got {num_envs}")
+        mode = autoreset_mode if isinstance(autoreset_mode, AutoresetMode) else AutoresetMode(autoreset_mode)
+        self.num_envs = num_envs
+        self.autoreset_mode = mode
+        self._server_mode = _SERVER_MODE[mode]
+        self._client, self._owns_client, self._server = connect(address, client, client_kwargs)
+        self.episode_ids: list[str] = []
+        self.closed = False
+        try:
+            modes = render_modes_of(self._client)
+            if render_mode is not None:
+                raise ValueError(
+                    f"render_mode={render_mode!r} is not available for the vector env (server offers {modes or 'no rendering'})"
+                )
+            self.render_mode = None
+            self.metadata = {"autoreset_mode": mode, "render_modes": []}
+            limits = self._client.server_info().limits
+            if limits.max_batch and num_envs > limits.max_batch:
+                raise ValueError(f"num_envs={num_envs} exceeds the server's max_batch={limits.max_batch}")
+            description = None
+            for _ in range(num_envs):
+                description, _first = self._client.create(
+                    None if custom_timing is not None else level,
+                    rule_set=rule_set,
+                    overrides=overrides,
+                    custom_timing=custom_timing,
+                    privileged_info=privileged_info,
+                )
+                self.episode_ids.append(description.episode_id)
+            assert description is not None
+            self.description = description
+            self._v_max = float(description.parameters["v_max"])
+            self._mode: ObservationMode = observation
+            self._dtype = np.dtype(dtype)
+            self.single_observation_space = observation_space(description.observation_spec, observation, dtype)
+            aspec = description.action_spec
+            self.single_action_space = spaces.Box(
+                low=aspec.minimum.astype(dtype), high=aspec.maximum.astype(dtype), shape=aspec.shape, dtype=dtype
+            )
+            self.observation_space = batch_space(self.single_observation_space, num_envs)
+            self.action_space = batch_space(self.single_action_space, num_envs)
+        except BaseException:
+            self.close()
+            raise
+        self._decoder = _BatchDecoder(
+            observation, self._v_max, self._dtype, privileged_info, self.episode_ids,
+            description.rule_set.name.lower(), _SAMPLING_LABELS[int(description.parameters["collision_sampling"])],
+            infos,
+        )
+        self._encoder = StepBatchEncoder(self.episode_ids, int(self._server_mode))
+        self._step_batch_raw = self._client._raw_unary("StepBatch", None)
+        self._obs = np.zeros((num_envs, *self.single_observation_space.shape), dtype=self._dtype)
+
+    @property
+    def client(self) -> ExplorerClient:
+        return self._client
+
+    def reset(
+        self,
+        *,
+        seed: int | Sequence[int | None] | None = None,
+        options: dict[str, Any] | None = None,
+    ) -> tuple[npt.NDArray[np.floating[Any]], dict[str, Any]]:
+        """Reset every sub-env (or those in ``options["reset_mask"]``).
+
+        ``seed``: an int seeds sub-env i with ``seed + i``; a list gives one seed (or ``None``)
+        per sub-env; ``None`` continues every generator's stream.
+        """
+        super().reset(seed=seed if isinstance(seed, int) or seed is None else None)
+        n = self.num_envs
+        if seed is None:
+            seeds: list[int | None] = [None] * n
+        elif isinstance(seed, (int, np.integer)):
+            seeds = [int(seed) + i for i in range(n)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != n:
+                raise ValueError(f"seed list has length {len(seeds)}; num_envs={n}")
+        options = dict(options or {})
+        mask = options.pop("reset_mask", None)
+        if options:
+            raise ValueError(f"unknown reset options {sorted(options)}; only 'reset_mask' is defined")
+        if mask is None:
+            mask = np.ones(n, dtype=np.bool_)
+        else:
+            mask = np.asarray(mask)
+            if mask.shape != (n,) or mask.dtype != np.bool_:
+                raise ValueError(f"options['reset_mask'] must be a bool array of shape ({n},)")
+        indices = [i for i in range(n) if mask[i]]
+        # Pipelined over one stream: N resets cost about one round trip.
+        with self._client.stream(timeout=self._client.timeout) as stream:
+            for i in indices:
+                stream.send_reset(self.episode_ids[i], seeds[i])
+            replies = [stream.recv_message().reset.reset for _ in indices]
+        obs, cols = self._decoder.decode_pairs(indices, [(r.observation, r.info) for r in replies])
+        self._obs[indices] = obs
+        infos = _masked(_scatter(cols, indices, n), mask) if len(indices) < n else _masked(cols, mask)
+        return self._obs.copy(), infos
+
+    def step(
+        self, actions: npt.ArrayLike
+    ) -> tuple[
+        npt.NDArray[np.floating[Any]], npt.NDArray[np.float64], npt.NDArray[np.bool_], npt.NDArray[np.bool_], dict[str, Any]
+    ]:
+        """Step every sub-env with its row of ``actions`` (shape ``(num_envs, 2)``)."""
+        acts = np.asarray(actions, dtype=np.float64)
+        n = self.num_envs
+        if acts.shape != (n, 2):
+            raise ValueError(f"actions must have shape ({n}, 2), got {acts.shape}")
+        data = self._client._call("StepBatch", self._step_batch_raw, self._encoder.encode(acts), self._client.timeout)
+        obs, rewards, terminated, truncated, cols, final_rows, finals, view, k = self._decoder.decode_step(data)
+        if k != n:
+            raise ExplorerError(f"StepBatch answered {k} items for {n}", method="StepBatch")
+        self._obs = obs
+        infos = _masked(cols, np.ones(n, dtype=np.bool_))
+        if final_rows:
+            ended = np.zeros(n, dtype=np.bool_)
+            ended[final_rows] = True
+            final_obs_rows, final_cols = self._decoder.decode_pairs(final_rows, finals, view)
+            final_obs = np.full(n, None, dtype=object)
+            for row, value in zip(final_rows, final_obs_rows):
+                final_obs[row] = value
+            infos["final_obs"] = final_obs
+            infos["_final_obs"] = ended
+            infos["final_info"] = _masked(_scatter(final_cols, final_rows, n), ended)
+            infos["_final_info"] = ended.copy()
+        return obs.copy(), rewards, terminated, truncated, infos
+
+    def close_extras(self, **kwargs: Any) -> None:
+        """Close the sub-episodes, then the client and local server this env owns."""
+        client = getattr(self, "_client", None)
+        if client is not None and not client.closed:
+            if self._owns_client:
+                client.close()
+            else:
+                for eid in getattr(self, "episode_ids", []):
+                    try:
+                        client.close_episode(eid, timeout=5.0)
+                    except ExplorerError:
+                        pass  # already gone (evicted, server stopped): nothing to release
+        self.episode_ids = []
+        server: LocalServer | None = getattr(self, "_server", None)
+        if server is not None:
+            server.stop()
+            self._server = None

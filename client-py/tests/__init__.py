@@ -1,0 +1,1 @@
+"""client-py test suite (run by scripts/test.sh)."""
