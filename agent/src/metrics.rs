@@ -2,9 +2,8 @@
 //! append-only JSONL files they are written to.
 
 use anyhow::{Context, Result};
-use explorer_server::sim::{mar_window, EpisodeSummary, Outcome};
+use explorer_server::sim::{EpisodeRecorder, EpisodeSummary, Outcome};
 use serde::{Deserialize, Serialize};
-use std::collections::VecDeque;
 use std::fs::{self, File, OpenOptions};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -12,16 +11,11 @@ use std::path::{Path, PathBuf};
 use crate::checkpoint::write_text_atomic;
 use crate::env::Sensed;
 
-/// Follows one episode from its reset to its end.
+/// Follows one episode from its reset to its end: the model's own [`EpisodeRecorder`] fed
+/// from the wire, with the episode's seed.
 #[derive(Debug, Clone)]
 pub struct EpisodeTracker {
-    v_s: usize,
-    last: VecDeque<f64>,
-    total: f64,
-    bha_sum: f64,
-    bha_steps: u32,
-    steps: u32,
-    detected: bool,
+    recorder: EpisodeRecorder,
     /// The episode's seed.
     pub seed: u64,
 }
@@ -29,53 +23,21 @@ pub struct EpisodeTracker {
 impl EpisodeTracker {
     /// A tracker for an episode with `step_limit` that started with `reset`.
     pub fn new(step_limit: u32, seed: u64, reset: &Sensed) -> EpisodeTracker {
-        let v_s = mar_window(step_limit);
         EpisodeTracker {
-            v_s,
-            last: VecDeque::with_capacity(v_s + 1),
-            total: 0.0,
-            bha_sum: 0.0,
-            bha_steps: 0,
-            steps: 0,
-            detected: reset.detected,
+            recorder: EpisodeRecorder::new(step_limit, reset.detected),
             seed,
         }
     }
 
     /// Takes one step.
     pub fn record(&mut self, s: &Sensed) {
-        if self.last.len() == self.v_s {
-            self.last.pop_front();
-        }
-        self.last.push_back(s.reward);
-        self.total += s.reward;
-        self.steps += 1;
-        self.detected |= s.detected;
-        if let Some(q) = s.truth.map(|t| t.behaviour_angle).filter(|q| q.is_finite()) {
-            self.bha_sum += q;
-            self.bha_steps += 1;
-        }
+        self.recorder
+            .record_values(s.reward, s.detected, s.truth.map(|t| t.behaviour_angle));
     }
 
     /// The summary, once the episode ended with `outcome`.
     pub fn finish(&self, outcome: Outcome) -> EpisodeSummary {
-        let n = self.last.len();
-        EpisodeSummary {
-            outcome,
-            length: self.steps,
-            located: self.detected || outcome == Outcome::Destroyed,
-            mar: if n > 0 {
-                self.last.iter().sum::<f64>() / n as f64
-            } else {
-                0.0
-            },
-            bha: if self.bha_steps > 0 {
-                self.bha_sum / f64::from(self.bha_steps)
-            } else {
-                f64::NAN
-            },
-            total_reward: self.total,
-        }
+        self.recorder.finish(outcome)
     }
 }
 

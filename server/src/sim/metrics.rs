@@ -74,18 +74,27 @@ impl EpisodeRecorder {
 
     /// Takes one step's result.
     pub fn record(&mut self, r: &StepResult) {
+        self.record_values(
+            r.reward,
+            r.info.detected,
+            r.info.truth.map(|t| t.behaviour_angle),
+        );
+    }
+
+    /// Takes one step from its parts (for callers that hold no [`StepResult`], such as a
+    /// client reading replies off the wire): its reward, whether the target was detected, and
+    /// the behaviour angle q/π when privileged truth came with it.
+    pub fn record_values(&mut self, reward: f64, detected: bool, behaviour_angle: Option<f64>) {
         if self.last_rewards.len() == self.v_s {
             self.last_rewards.pop_front();
         }
-        self.last_rewards.push_back(r.reward);
-        self.total_reward += r.reward;
+        self.last_rewards.push_back(reward);
+        self.total_reward += reward;
         self.steps += 1;
-        self.detected |= r.info.detected;
-        if let Some(t) = &r.info.truth {
-            if t.behaviour_angle.is_finite() {
-                self.bha_sum += t.behaviour_angle;
-                self.bha_steps += 1;
-            }
+        self.detected |= detected;
+        if let Some(q) = behaviour_angle.filter(|q| q.is_finite()) {
+            self.bha_sum += q;
+            self.bha_steps += 1;
         }
     }
 
