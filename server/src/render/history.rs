@@ -53,7 +53,7 @@ impl TrajectoryRecorder {
         let reward = if step == 0 {
             0.0
         } else {
-            episode.info().reward_terms.total()
+            episode.reward_terms().total()
         };
         let before = self.samples.last().map_or(0.0, |s| s.total_return);
         self.samples.push(Sample {

@@ -237,8 +237,19 @@ impl Episode {
         }
     }
 
+    /// The three reward terms of the latest step (all 0 after a reset).
+    pub fn reward_terms(&self) -> RewardTerms {
+        self.reward_terms
+    }
+
     /// Per-step info of the current state.
     pub fn info(&self) -> StepInfo {
+        self.info_with(|| self.truth())
+    }
+
+    /// [`Episode::info`] with the truth of the current state given lazily, so that a step
+    /// that has already computed it (for the reward) does not compute it again.
+    fn info_with(&self, truth: impl FnOnce() -> Truth) -> StepInfo {
         let radar = self.entities[ATTACKER].radar.as_ref();
         StepInfo {
             step: self.steps,
@@ -249,7 +260,7 @@ impl Episode {
             reward_terms: self.reward_terms,
             rules: self.params.rules,
             collision_sampling: self.params.collision_sampling,
-            truth: self.params.privileged_info.then(|| self.truth()),
+            truth: self.params.privileged_info.then(truth),
         }
     }
 
@@ -303,7 +314,7 @@ impl Episode {
             reward: self.reward_terms.total(),
             terminated: self.outcome.is_some_and(Outcome::is_terminal),
             truncated: self.outcome == Some(Outcome::Timeout),
-            info: self.info(),
+            info: self.info_with(|| truth),
         })
     }
 
