@@ -220,3 +220,55 @@ def test_infos_have_the_single_envs_keys_and_values(address: str) -> None:
         finally:
             single.close()
             envs.close()
+
+
+def _assert_info_row(infos: dict, i: int, info: dict, at: str) -> None:
+    for key, value in info.items():
+        if key != "episode_id":
+            np.testing.assert_array_equal(infos[key][i], value, err_msg=f"{at}: {key}")
+
+
+@pytest.mark.parametrize("observation", ["vector", "rich"])
+@pytest.mark.parametrize("mode", [AutoresetMode.SAME_STEP, AutoresetMode.NEXT_STEP])
+def test_column_replies_match_single_envs_through_autoresets(address: str, observation: str, mode: AutoresetMode) -> None:
+    """The vector env reads StepBatch replies in columns; every observation, reward, flag and
+    info (final ones included) equals what single envs, which read per-item messages, give
+    for the same seeds and actions, across several autoresets."""
+    limit, steps, n = 3, 10, 3
+    acts = np.random.default_rng(11).uniform(-1, 1, size=(steps, n, 2))
+    with ExplorerClient(address, timeout=CALL_TIMEOUT) as client:
+        envs = ExplorerVectorEnv(
+            n, custom_timing=(1.0, limit), autoreset_mode=mode, client=client, observation=observation, dtype=np.float64
+        )
+        assert envs._use_columns
+        singles = [
+            ExplorerEnv(custom_timing=(1.0, limit), client=client, observation=observation, dtype=np.float64) for _ in range(n)
+        ]
+        try:
+            obs, _ = envs.reset(seed=50)
+            for i, env in enumerate(singles):
+                env.reset(seed=50 + i)
+            ended = [False] * n
+            for t in range(steps):
+                obs, rew, term, trunc, infos = envs.step(acts[t])
+                for i, env in enumerate(singles):
+                    at = f"step {t}, sub-env {i}"
+                    if mode is AutoresetMode.NEXT_STEP and ended[i]:
+                        o, info = env.reset()
+                        r, te, tr = 0.0, False, False
+                    else:
+                        o, r, te, tr, info = env.step(acts[t, i])
+                    ended[i] = te or tr
+                    assert (rew[i], term[i], trunc[i]) == (r, te, tr), at
+                    if mode is AutoresetMode.SAME_STEP and ended[i]:
+                        assert infos["_final_obs"][i], at
+                        assert infos["final_obs"][i].tobytes() == o.tobytes(), at
+                        _assert_info_row(infos["final_info"], i, info, at + " (final)")
+                        o, info = env.reset()
+                        ended[i] = False
+                    assert obs[i].tobytes() == o.tobytes(), at
+                    _assert_info_row(infos, i, info, at)
+        finally:
+            for env in singles:
+                env.close()
+            envs.close()

@@ -17,16 +17,19 @@ def test_step_request_bytes(episode_id: str) -> None:
         assert enc.encode(a0, a1) == expected
 
 
+@pytest.mark.parametrize("detail", [pb.RESULT_DETAIL_FULL, pb.RESULT_DETAIL_VECTOR, pb.RESULT_DETAIL_COLUMNS])
 @pytest.mark.parametrize("auto_reset", [pb.AUTO_RESET_OFF, pb.AUTO_RESET_SAME_STEP, pb.AUTO_RESET_NEXT_STEP])
 @pytest.mark.parametrize("n", [1, 3, 64, 300])
-def test_step_batch_request_bytes(auto_reset: int, n: int) -> None:
+def test_step_batch_request_bytes(auto_reset: int, n: int, detail: int) -> None:
     rng = np.random.default_rng(n)
     ids = [f"episode-{i}" * (1 + i % 3) for i in range(n)]  # uneven lengths
-    enc = StepBatchEncoder(ids, auto_reset)
+    enc = StepBatchEncoder(ids, auto_reset, detail)
     for _ in range(3):
         acts = rng.uniform(-2, 2, size=(n, 2))
         expected = pb.StepBatchRequest(
-            items=[pb.StepBatchItem(episode_id=e, action=a) for e, a in zip(ids, acts.tolist())], auto_reset=auto_reset
+            items=[pb.StepBatchItem(episode_id=e, action=a) for e, a in zip(ids, acts.tolist())],
+            auto_reset=auto_reset,
+            detail=detail,
         ).SerializeToString()
         assert enc.encode(acts) == expected
         parsed = pb.StepBatchRequest.FromString(enc.encode(acts.astype(np.float32)))

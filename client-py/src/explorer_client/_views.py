@@ -8,9 +8,14 @@ element (~0.8 µs per observation); read as ``bytes`` it goes to NumPy with one
 in which only that field is ``bytes`` (every other field, number and nesting is the
 protocol's own, so the views cannot go stale), in a private descriptor pool.
 
+The same holds for the packed ``double`` and ``bool`` columns of ``BatchColumns`` (and
+``StepBatchResponse.stepped``), the reply of ``RESULT_DETAIL_COLUMNS``: in the views they are
+``bytes`` too, so a column of N rows reaches NumPy in one ``frombuffer``.
+
 A producer may legally split a packed field into several chunks or send it unpacked; the
-view then yields a length other than 72 bytes and :func:`vector_or_none` returns ``None``,
-so callers fall back to the generated classes for that reply.
+view then yields a length other than the expected one (72 bytes for a vector, 8 or 1 bytes
+a row for a column) and the readers here return ``None``, so callers fall back to the
+generated classes for that reply.
 """
 
 from __future__ import annotations
@@ -23,11 +28,22 @@ from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
 from ._proto import explorer_pb2 as pb
 
-__all__ = ["StepResponseView", "StepBatchResponseView", "VECTOR_BYTES", "vectors_from_bytes"]
+__all__ = [
+    "StepResponseView",
+    "StepBatchResponseView",
+    "VECTOR_BYTES",
+    "vectors_from_bytes",
+    "doubles_from_bytes",
+    "bools_from_bytes",
+]
 
 _SOURCE_PACKAGE = pb.DESCRIPTOR.package  # "explorer.v1"
 _VIEW_PACKAGE = "explorer_client.views.v1"
 VECTOR_BYTES = 9 * 8
+
+
+# Packed fields read as bytes, besides every double and bool column of BatchColumns.
+_AS_BYTES = {"Observation.vector", "StepBatchResponse.stepped"}
 
 
 def _build_pool() -> descriptor_pool.DescriptorPool:
@@ -45,20 +61,23 @@ def _build_pool() -> descriptor_pool.DescriptorPool:
         for nested in message.nested_type:
             retarget(nested)
 
-    changed = 0
+    F = descriptor_pb2.FieldDescriptorProto
+    changed: list[str] = []
     for message in fdp.message_type:
         retarget(message)
-        if message.name == "Observation":
-            for field in message.field:
-                if field.name == "vector":
-                    if field.type != descriptor_pb2.FieldDescriptorProto.TYPE_DOUBLE or field.label != field.LABEL_REPEATED:
-                        raise RuntimeError("explorer.v1 Observation.vector is no longer a repeated double")
-                    field.type = descriptor_pb2.FieldDescriptorProto.TYPE_BYTES
-                    field.label = descriptor_pb2.FieldDescriptorProto.LABEL_OPTIONAL
-                    field.ClearField("options")
-                    changed += 1
-    if changed != 1:
-        raise RuntimeError("explorer.v1 Observation.vector not found")
+        for field in message.field:
+            name = f"{message.name}.{field.name}"
+            packed_column = message.name == "BatchColumns" and field.type in (F.TYPE_DOUBLE, F.TYPE_BOOL)
+            if name in _AS_BYTES or packed_column:
+                if field.type not in (F.TYPE_DOUBLE, F.TYPE_BOOL) or field.label != F.LABEL_REPEATED:
+                    raise RuntimeError(f"explorer.v1 {name} is no longer a repeated double or bool")
+                field.type = F.TYPE_BYTES
+                field.label = F.LABEL_OPTIONAL
+                field.ClearField("options")
+                changed.append(name)
+    missing = _AS_BYTES - set(changed)
+    if missing or not any(n.startswith("BatchColumns.") for n in changed):
+        raise RuntimeError(f"explorer.v1 fields not found: {sorted(missing) or 'BatchColumns'}")
     pool = descriptor_pool.DescriptorPool()
     pool.Add(fdp)
     return pool
@@ -80,3 +99,19 @@ def vectors_from_bytes(chunks: list[bytes], dtype: np.dtype[Any]) -> npt.NDArray
     if chunks and set(map(len, chunks)) != {VECTOR_BYTES}:
         return None
     return np.frombuffer(b"".join(chunks), dtype="<f8").reshape(len(chunks), 9).astype(dtype)
+
+
+def doubles_from_bytes(chunk: bytes, count: int) -> npt.NDArray[np.float64] | None:
+    """``count`` packed little-endian doubles, or ``None`` if ``chunk`` is not exactly that."""
+    if len(chunk) != 8 * count:
+        return None
+    return np.frombuffer(chunk, dtype="<f8")
+
+
+def bools_from_bytes(chunk: bytes, count: int) -> npt.NDArray[np.bool_] | None:
+    """``count`` packed bools, or ``None`` if ``chunk`` is not ``count`` bytes. Each value is
+    a varint of at least one byte, so ``count`` bytes means one byte (0..127) each, and a bool
+    is true when its varint is non-zero."""
+    if len(chunk) != count:
+        return None
+    return np.frombuffer(chunk, dtype=np.uint8) != 0

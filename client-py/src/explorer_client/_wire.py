@@ -55,6 +55,7 @@ _ITEM_EPISODE = _field_number(pb.StepBatchItem, "episode_id")
 _ITEM_ACTION = _field_number(pb.StepBatchItem, "action")
 _BATCH_ITEMS = _field_number(pb.StepBatchRequest, "items")
 _BATCH_AUTO_RESET = _field_number(pb.StepBatchRequest, "auto_reset")
+_BATCH_DETAIL = _field_number(pb.StepBatchRequest, "detail")
 
 
 def _item_prefix(episode_field: int, action_field: int, episode_id: str) -> bytes:
@@ -76,9 +77,10 @@ class StepEncoder:
 
 
 class StepBatchEncoder:
-    """Serialized ``StepBatchRequest`` for fixed episode ids and autoreset mode."""
+    """Serialized ``StepBatchRequest`` for fixed episode ids, autoreset mode and result
+    detail (``ResultDetail``)."""
 
-    def __init__(self, episode_ids: list[str], auto_reset: int) -> None:
+    def __init__(self, episode_ids: list[str], auto_reset: int, detail: int = 0) -> None:
         chunks: list[bytes] = []
         slots: list[int] = []
         offset = 0
@@ -90,6 +92,8 @@ class StepBatchEncoder:
             chunks.append(chunk)
             offset += len(chunk)
         tail = _key(_BATCH_AUTO_RESET, 0) + _varint(auto_reset) if auto_reset else b""
+        if detail:
+            tail += _key(_BATCH_DETAIL, 0) + _varint(detail)
         self._template = np.frombuffer(b"".join(chunks) + tail, dtype=np.uint8).copy()
         self._index = (np.asarray(slots, dtype=np.intp)[:, None] + np.arange(_ACTION_BYTES, dtype=np.intp)).reshape(-1)
         self.n = len(episode_ids)

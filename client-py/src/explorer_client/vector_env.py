@@ -28,6 +28,11 @@ server, in the mode of the same name, so no extra round trip is needed:
 
 ``infos`` follow Gymnasium's vector convention: each key of the single env's info maps to an
 array over sub-envs, with a boolean mask under ``"_" + key``.
+
+Replies come in columns (``RESULT_DETAIL_COLUMNS``: one packed array per field, read with one
+``frombuffer`` each) from servers that offer the ``batch_columns`` capability, except with
+``privileged_info=True``, whose truth only the per-item replies carry; the values are the same
+either way.
 """
 
 from __future__ import annotations
@@ -41,7 +46,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ._proto import explorer_pb2 as pb
-from ._views import StepBatchResponseView, vectors_from_bytes
+from ._views import StepBatchResponseView, bools_from_bytes, doubles_from_bytes, vectors_from_bytes
 from ._wire import StepBatchEncoder
 from .client import ExplorerClient
 from .env import connect, render_modes_of
@@ -125,34 +130,158 @@ class _BatchDecoder:
                 return None
         else:
             obs = np.array([list(v) for v in acc.vecs], dtype=self.dtype).reshape(k, 9)
-        if self.rich:
-            obs = np.hstack([obs, np.array(acc.extra, dtype=self.dtype).reshape(k, 5)])
+        extra = np.array(acc.extra, dtype=np.float64).reshape(k, 5) if self.rich else None
         if self.lean:
             i3 = np.array(acc.ints, dtype=np.int64).reshape(k, 3)
-            return obs, {"step": i3[:, 0].copy(), "outcome": self._outcomes[i3[:, 1]], "detection_steps": i3[:, 2].copy()}
+            return self._assemble(rows, obs, extra, i3[:, 0].copy(), i3[:, 1], i3[:, 2].copy())
         i6 = np.array(acc.ints, dtype=np.int64).reshape(k, 6)
-        f3 = np.array(acc.floats, dtype=np.float64).reshape(k, 3)
+        truth = np.array(acc.truth, dtype=np.float64).reshape(k, 5) if self.privileged else None
+        return self._assemble(
+            rows, obs, extra, i6[:, 0].copy(), i6[:, 1], i6[:, 3].copy(),
+            detected=i6[:, 2].astype(np.bool_),
+            collided=i6[:, 4].astype(np.bool_),
+            tracked=i6[:, 5].astype(np.bool_),
+            terms=np.array(acc.floats, dtype=np.float64).reshape(k, 3),
+            seeds=np.array(acc.seeds, dtype=np.uint64),
+            truth=truth,
+        )
+
+    def _assemble(
+        self,
+        rows: npt.NDArray[np.intp] | slice,
+        obs: npt.NDArray[Any],
+        extra: npt.NDArray[np.float64] | None,
+        step: npt.NDArray[np.int64],
+        outcome: npt.NDArray[np.int64],
+        detection_steps: npt.NDArray[np.int64],
+        *,
+        detected: npt.NDArray[np.bool_] | None = None,
+        collided: npt.NDArray[np.bool_] | None = None,
+        tracked: npt.NDArray[np.bool_] | None = None,
+        terms: npt.NDArray[np.float64] | None = None,
+        seeds: npt.NDArray[np.uint64] | None = None,
+        truth: npt.NDArray[np.float64] | None = None,
+    ) -> tuple[npt.NDArray[Any], dict[str, npt.NDArray[Any]]]:
+        """The observation array and Gymnasium's info columns from per-row arrays (the keyword
+        ones are needed for full infos only; ``extra``: the rich observation's five extra
+        elements; ``truth``: displacement, distance and behaviour angle)."""
+        if self.rich:
+            assert extra is not None
+            obs = np.hstack([obs, extra.astype(self.dtype)])
+        if self.lean:
+            return obs, {"step": step, "outcome": self._outcomes[outcome], "detection_steps": detection_steps}
+        assert detected is not None and collided is not None and tracked is not None
+        assert terms is not None and seeds is not None
+        k = len(step)
         cols: dict[str, npt.NDArray[Any]] = {
             "episode_id": self.episode_ids[rows],
-            "step": i6[:, 0].copy(),
-            "outcome": self._outcomes[i6[:, 1]],
-            "detected": i6[:, 2].astype(np.bool_),
-            "detection_steps": i6[:, 3].copy(),
-            "collided": i6[:, 4].astype(np.bool_),
-            "target_tracked": i6[:, 5].astype(np.bool_),
-            "reward_boundary": f3[:, 0].copy(),
-            "reward_tracking": f3[:, 1].copy(),
-            "reward_sacrifice": f3[:, 2].copy(),
-            "seed": np.array(acc.seeds, dtype=np.uint64),
+            "step": step,
+            "outcome": self._outcomes[outcome],
+            "detected": detected,
+            "detection_steps": detection_steps,
+            "collided": collided,
+            "target_tracked": tracked,
+            "reward_boundary": terms[:, 0].copy(),
+            "reward_tracking": terms[:, 1].copy(),
+            "reward_sacrifice": terms[:, 2].copy(),
+            "seed": seeds,
             "rule_set": np.full(k, self.rule_set, dtype=object),
             "collision_sampling": np.full(k, self.collision_sampling, dtype=object),
         }
         if self.privileged:
-            t5 = np.array(acc.truth, dtype=np.float64).reshape(k, 5)
-            cols["true_displacement"] = t5[:, :3].copy()
-            cols["true_distance"] = t5[:, 3].copy()
-            cols["behaviour_angle"] = t5[:, 4].copy()
+            assert truth is not None
+            cols["true_displacement"] = truth[:, :3].copy()
+            cols["true_distance"] = truth[:, 3].copy()
+            cols["behaviour_angle"] = truth[:, 4].copy()
         return obs, cols
+
+    def _read_columns(
+        self, c: Any, rows: npt.NDArray[np.intp] | slice, view: bool
+    ) -> tuple[npt.NDArray[Any], dict[str, npt.NDArray[Any]], npt.NDArray[np.float64], npt.NDArray[np.bool_], npt.NDArray[np.bool_]] | None:
+        """Observations, info columns, rewards, terminated and truncated of a ``BatchColumns``
+        (a view, whose double and bool columns are bytes, or a generated message); ``None``
+        when a column has the wrong length."""
+        k = int(c.rows)
+
+        def doubles(name: str, width: int = 1) -> npt.NDArray[np.float64] | None:
+            raw = getattr(c, name)
+            if view:
+                out = doubles_from_bytes(raw, k * width)
+            else:
+                out = np.array(raw, dtype=np.float64) if len(raw) == k * width else None
+            return None if out is None else out.reshape(k, width) if width > 1 else out
+
+        def bools(name: str) -> npt.NDArray[np.bool_] | None:
+            raw = getattr(c, name)
+            if view:
+                return bools_from_bytes(raw, k)
+            return np.array(raw, dtype=np.bool_) if len(raw) == k else None
+
+        def ints(name: str, dtype: Any = np.int64) -> npt.NDArray[Any] | None:
+            raw = getattr(c, name)
+            return np.fromiter(raw, dtype=dtype, count=k) if len(raw) == k else None
+
+        vectors, rewards, terminated, truncated = doubles("observations", 9), doubles("rewards"), bools("terminated"), bools("truncated")
+        step, outcome, detection_steps = ints("steps"), ints("outcomes"), ints("detection_steps")
+        tracked = bools("target_tracked")
+        needed = [vectors, rewards, terminated, truncated, step, outcome, detection_steps, tracked]
+        extra = None
+        if self.rich:
+            velocity, zeta = doubles("velocities", 3), doubles("zeta")
+            if velocity is None or zeta is None or tracked is None:
+                return None
+            extra = np.column_stack([tracked.astype(np.float64), velocity / self.v_max, zeta])
+        full: dict[str, Any] = {}
+        if not self.lean:
+            full = {
+                "detected": bools("detected"),
+                "collided": bools("collided"),
+                "tracked": tracked,
+                "terms": doubles("reward_terms", 3),
+                "seeds": ints("seeds", np.uint64),
+            }
+        if any(a is None for a in needed) or any(a is None for a in full.values()):
+            return None
+        assert vectors is not None and rewards is not None and terminated is not None and truncated is not None
+        assert step is not None and outcome is not None and detection_steps is not None
+        obs, cols = self._assemble(rows, vectors.astype(self.dtype), extra, step, outcome, detection_steps, **full)
+        return obs, cols, rewards, terminated, truncated
+
+    def decode_columns(self, data: bytes) -> tuple[
+        npt.NDArray[Any], npt.NDArray[np.float64], npt.NDArray[np.bool_], npt.NDArray[np.bool_],
+        dict[str, npt.NDArray[Any]], list[int], npt.NDArray[Any], dict[str, npt.NDArray[Any]], int,
+    ]:
+        """A serialized StepBatch reply in columns (``RESULT_DETAIL_COLUMNS``): observations,
+        rewards, terminated, truncated and info columns of every sub-env (after any same-step
+        reset), and the rows, final observations and final info columns of the same-step
+        resets, and the number of items."""
+        for view in (True, False):
+            reply = (StepBatchResponseView if view else pb.StepBatchResponse).FromString(data)
+            main = self._read_columns(reply.columns, slice(None), view)
+            reset_rows = [int(i) for i in reply.reset_items]
+            resets = self._read_columns(reply.resets, np.asarray(reset_rows, dtype=np.intp), view) if reset_rows else None
+            if main is not None and (resets is not None or not reset_rows):
+                break
+        else:
+            raise ExplorerError("a StepBatch column has the wrong length", method="StepBatch")
+        obs, cols, rewards, terminated, truncated = main
+        k = len(rewards)
+        if resets is None:
+            return obs, rewards, terminated, truncated, cols, [], obs[:0], {}, k
+        # Same-step resets: the rows hold the final transitions; the sub-envs go on from the
+        # new episodes' first observations and infos.
+        rows = np.asarray(reset_rows, dtype=np.intp)
+        if rows.size and (rows.min() < 0 or rows.max() >= k):
+            raise ExplorerError(f"StepBatch reset_items {reset_rows} out of range for {k} items", method="StepBatch")
+        reset_obs, reset_cols = resets[0], resets[1]
+        final_obs, final_cols = obs[rows].copy(), {key: value[rows] for key, value in cols.items()}
+        obs = obs.copy()
+        obs[rows] = reset_obs
+        for key, value in reset_cols.items():
+            column = cols[key].copy()
+            column[rows] = value
+            cols[key] = column
+        return obs, rewards, terminated, truncated, cols, reset_rows, final_obs, final_cols, k
 
     def decode_pairs(
         self, rows: Sequence[int], pairs: Sequence[tuple[Any, Any]], view: bool = False
@@ -308,7 +437,9 @@ class ExplorerVectorEnv(VectorEnv[npt.NDArray[np.floating[Any]], npt.NDArray[np.
                 )
             self.render_mode = None
             self.metadata = {"autoreset_mode": mode, "render_modes": []}
-            limits = self._client.server_info().limits
+            server_info = self._client.server_info()
+            limits = server_info.limits
+            capabilities = set(server_info.capabilities)
             if limits.max_batch and num_envs > limits.max_batch:
                 raise ValueError(f"num_envs={num_envs} exceeds the server's max_batch={limits.max_batch}")
             description = None
@@ -341,7 +472,11 @@ class ExplorerVectorEnv(VectorEnv[npt.NDArray[np.floating[Any]], npt.NDArray[np.
             description.rule_set.name.lower(), _SAMPLING_LABELS[int(description.parameters["collision_sampling"])],
             infos,
         )
-        self._encoder = StepBatchEncoder(self.episode_ids, int(self._server_mode))
+        # Columns unless the infos need the truth (which columns do not carry) or the server
+        # predates them.
+        self._use_columns = not privileged_info and "batch_columns" in capabilities
+        detail = pb.RESULT_DETAIL_COLUMNS if self._use_columns else pb.RESULT_DETAIL_FULL
+        self._encoder = StepBatchEncoder(self.episode_ids, int(self._server_mode), detail)
         self._step_batch_raw = self._client._raw_unary("StepBatch", None)
         self._obs = np.zeros((num_envs, *self.single_observation_space.shape), dtype=self._dtype)
 
@@ -402,7 +537,12 @@ class ExplorerVectorEnv(VectorEnv[npt.NDArray[np.floating[Any]], npt.NDArray[np.
         if acts.shape != (n, 2):
             raise ValueError(f"actions must have shape ({n}, 2), got {acts.shape}")
         data = self._client._call("StepBatch", self._step_batch_raw, self._encoder.encode(acts), self._client.timeout)
-        obs, rewards, terminated, truncated, cols, final_rows, finals, view, k = self._decoder.decode_step(data)
+        if self._use_columns:
+            obs, rewards, terminated, truncated, cols, final_rows, final_obs_rows, final_cols, k = self._decoder.decode_columns(data)
+        else:
+            obs, rewards, terminated, truncated, cols, final_rows, finals, view, k = self._decoder.decode_step(data)
+            if final_rows:
+                final_obs_rows, final_cols = self._decoder.decode_pairs(final_rows, finals, view)
         if k != n:
             raise ExplorerError(f"StepBatch answered {k} items for {n}", method="StepBatch")
         self._obs = obs
@@ -410,7 +550,6 @@ class ExplorerVectorEnv(VectorEnv[npt.NDArray[np.floating[Any]], npt.NDArray[np.
         if final_rows:
             ended = np.zeros(n, dtype=np.bool_)
             ended[final_rows] = True
-            final_obs_rows, final_cols = self._decoder.decode_pairs(final_rows, finals, view)
             final_obs = np.full(n, None, dtype=object)
             for row, value in zip(final_rows, final_obs_rows):
                 final_obs[row] = value

@@ -48,8 +48,12 @@ impl TrajectoryRecorder {
     /// repeated call or a restore).
     pub fn record(&mut self, episode: &Episode) {
         let step = episode.steps();
-        let keep = self.samples.partition_point(|s| s.step < step);
-        self.samples.truncate(keep);
+        // The common case, a step after the last sample, touches only the end of the
+        // trajectory: a binary search over a long one would miss the cache on every probe.
+        if self.samples.last().is_some_and(|s| s.step >= step) {
+            let keep = self.samples.partition_point(|s| s.step < step);
+            self.samples.truncate(keep);
+        }
         let reward = if step == 0 {
             0.0
         } else {

@@ -8,6 +8,7 @@ use std::sync::Arc;
 
 use explorer_proto::v1 as pb;
 
+use super::columns::{ColumnsBuilder, Row};
 use super::convert::{parse_action_at, reset_result_with_detail, step_result_with_detail};
 use super::registry::{OwnedEpisodeGuard, Registry, Slot};
 use super::status::ServiceError;
@@ -52,13 +53,40 @@ impl AutoReset {
     }
 }
 
+/// The validated result detail.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Detail {
+    /// One message per item with every field.
+    Full,
+    /// One message per item, lean.
+    Vector,
+    /// No per-item messages: one row per item in [`pb::BatchColumns`].
+    Columns,
+}
+
+impl Detail {
+    /// From the wire value.
+    pub fn from_proto(value: i32, field: &str) -> Result<Detail, ServiceError> {
+        match pb::ResultDetail::try_from(value) {
+            Ok(pb::ResultDetail::Full) => Ok(Detail::Full),
+            Ok(pb::ResultDetail::Vector) => Ok(Detail::Vector),
+            Ok(pb::ResultDetail::Columns) => Ok(Detail::Columns),
+            Err(_) => Err(ServiceError::invalid(
+                field,
+                format!(
+                    "is {value}: allowed RESULT_DETAIL_FULL (0), RESULT_DETAIL_VECTOR (1) or RESULT_DETAIL_COLUMNS (2)"
+                ),
+            )),
+        }
+    }
+}
+
 /// A batch whose ids and actions have been checked.
 #[derive(Debug)]
 pub(super) struct Batch {
     items: Vec<(String, Arc<Slot>, [f64; 2])>,
     mode: AutoReset,
-    /// Every field in the results (`RESULT_DETAIL_FULL`), or the lean form.
-    full: bool,
+    detail: Detail,
     /// Item indices in lock order.
     order: Vec<usize>,
 }
@@ -81,19 +109,7 @@ impl Batch {
             });
         }
         let mode = AutoReset::from_proto(request.auto_reset, &format!("{prefix}auto_reset"))?;
-        let full = match pb::ResultDetail::try_from(request.detail) {
-            Ok(pb::ResultDetail::Full) => true,
-            Ok(pb::ResultDetail::Vector) => false,
-            Err(_) => {
-                return Err(ServiceError::invalid(
-                    format!("{prefix}detail"),
-                    format!(
-                        "is {}: allowed RESULT_DETAIL_FULL (0) or RESULT_DETAIL_VECTOR (1)",
-                        request.detail
-                    ),
-                ))
-            }
-        };
+        let detail = Detail::from_proto(request.detail, &format!("{prefix}detail"))?;
         let actions = request
             .items
             .iter()
@@ -129,7 +145,7 @@ impl Batch {
         Ok(Batch {
             items,
             mode,
-            full,
+            detail,
             order,
         })
     }
@@ -163,32 +179,32 @@ impl Batch {
         Ok(work)
     }
 
-    /// The results in request order, and the number of environment steps taken.
+    /// The reply (in request order), and the number of environment steps taken.
     fn finish(
         self,
         registry: &Registry,
         prefix: &str,
         outcomes: Vec<Outcome>,
-    ) -> Result<(Vec<pb::StepBatchItemResult>, u64), ServiceError> {
+    ) -> Result<(pb::StepBatchResponse, u64), ServiceError> {
         let items = self.items;
-        let mut results: Vec<Option<pb::StepBatchItemResult>> = vec![None; items.len()];
+        // Where each item's outcome is (outcomes come in lock order, chunk by chunk): the
+        // replies are read in request order through it, not moved into place.
+        let mut at = vec![usize::MAX; items.len()];
         let mut steps = 0;
         let mut failure = None;
-        for (i, outcome) in outcomes {
-            let (id, slot, _) = &items[i];
+        for (k, (i, outcome)) in outcomes.iter().enumerate() {
+            let (id, slot, _) = &items[*i];
+            at[*i] = k;
             match outcome {
-                Ok(Ok((result, reset))) => {
-                    if result.is_some() {
+                Ok(Ok(reply)) => {
+                    if reply.stepped() {
                         slot.add_steps(1);
                         steps += 1;
                     }
-                    results[i] = Some(pb::StepBatchItemResult {
-                        episode_id: id.clone(),
-                        result,
-                        reset,
-                    });
                 }
-                Ok(Err(e)) => failure = Some(ServiceError::sim(e, format!("{prefix}items[{i}]"))),
+                Ok(Err(e)) => {
+                    failure = Some(ServiceError::sim(e.clone(), format!("{prefix}items[{i}]")))
+                }
                 Err(_) => {
                     // A model bug: the episode's state is unknown, so it is dropped.
                     let _ = registry.remove(id, "episode_id");
@@ -201,7 +217,97 @@ impl Batch {
         if let Some(e) = failure {
             return Err(e);
         }
-        Ok((results.into_iter().flatten().collect(), steps))
+        let response = match self.detail {
+            Detail::Columns => columns_response(
+                at.iter()
+                    .filter_map(|&k| outcomes.get(k)?.1.as_ref().ok()?.as_ref().ok()),
+                at.len(),
+            ),
+            Detail::Full | Detail::Vector => {
+                let mut replies: Vec<Option<Reply>> = outcomes
+                    .into_iter()
+                    .map(|(_, outcome)| outcome.ok().and_then(Result::ok))
+                    .collect();
+                pb::StepBatchResponse {
+                    results: items
+                        .into_iter()
+                        .zip(at)
+                        .filter_map(|((episode_id, _, _), k)| match replies[k].take() {
+                            Some(Reply::Messages(messages)) => {
+                                let (result, reset) = *messages;
+                                Some(pb::StepBatchItemResult {
+                                    episode_id,
+                                    result,
+                                    reset,
+                                })
+                            }
+                            _ => None,
+                        })
+                        .collect(),
+                    ..Default::default()
+                }
+            }
+        };
+        Ok((response, steps))
+    }
+}
+
+/// The reply of `RESULT_DETAIL_COLUMNS` from the items' rows, in request order.
+fn columns_response<'a>(
+    replies: impl Iterator<Item = &'a Reply>,
+    len: usize,
+) -> pb::StepBatchResponse {
+    let mut columns = ColumnsBuilder::with_capacity(len);
+    let mut resets = ColumnsBuilder::with_capacity(0);
+    let mut stepped = Vec::with_capacity(len);
+    let mut reset_items = Vec::new();
+    for (i, reply) in replies.enumerate() {
+        if let Reply::Rows {
+            row,
+            stepped: s,
+            reset,
+        } = reply
+        {
+            columns.push(row);
+            stepped.push(*s);
+            if let Some(reset) = reset {
+                reset_items.push(i as u32);
+                resets.push(reset);
+            }
+        }
+    }
+    pb::StepBatchResponse {
+        results: Vec::new(),
+        columns: Some(columns.finish()),
+        stepped,
+        reset_items,
+        resets: Some(resets.finish()),
+    }
+}
+
+/// What stepping one item gave, in the form its batch's detail asks for (converted on the
+/// thread that stepped it).
+#[derive(Debug)]
+enum Reply {
+    /// `RESULT_DETAIL_FULL` or `_VECTOR`: the step's result (absent for a next-step reset) and
+    /// the reset's (boxed: the messages are large, and replies move between threads).
+    Messages(Box<(Option<pb::StepResult>, Option<pb::ResetResult>)>),
+    /// `RESULT_DETAIL_COLUMNS`: the item's row, whether it was stepped, and the row of the
+    /// same-step reset after it.
+    Rows {
+        row: Row,
+        stepped: bool,
+        reset: Option<Box<Row>>,
+    },
+}
+
+impl Reply {
+    /// Whether the item was stepped (not only reset).
+    fn stepped(&self) -> bool {
+        match self {
+            Reply::Messages(messages) => messages.0.is_some(),
+            Reply::Rows { stepped, .. } => *stepped,
+        }
     }
 }
 
@@ -214,17 +320,14 @@ struct Work {
 }
 
 /// What stepping one item gave: its index, and the step's result or the panic it raised.
-type Outcome = (
-    usize,
-    std::thread::Result<Result<(Option<pb::StepResult>, Option<pb::ResetResult>), SimError>>,
-);
+type Outcome = (usize, std::thread::Result<Result<Reply, SimError>>);
 
 /// Steps `work` on this thread; each guard is released as soon as its item is done.
-fn step_all(work: Vec<Work>, mode: AutoReset, full: bool) -> Vec<Outcome> {
+fn step_all(work: Vec<Work>, mode: AutoReset, detail: Detail) -> Vec<Outcome> {
     work.into_iter()
         .map(|mut w| {
             let outcome = catch_unwind(AssertUnwindSafe(|| {
-                step_item(&mut w.episode, w.action, mode, full)
+                step_item(&mut w.episode, w.action, mode, detail)
             }));
             if outcome.is_err() {
                 w.episode.discard();
@@ -239,21 +342,40 @@ fn step_item(
     episode: &mut Episode,
     action: [f64; 2],
     mode: AutoReset,
-    full: bool,
-) -> Result<(Option<pb::StepResult>, Option<pb::ResetResult>), SimError> {
+    detail: Detail,
+) -> Result<Reply, SimError> {
+    let full = detail == Detail::Full;
     if mode == AutoReset::NextStep && episode.outcome().is_some() {
         episode.reset(None);
-        return Ok((None, Some(reset_result_with_detail(episode, full))));
+        return Ok(match detail {
+            Detail::Columns => Reply::Rows {
+                row: Row::reset(episode),
+                stepped: false,
+                reset: None,
+            },
+            _ => Reply::Messages(Box::new((
+                None,
+                Some(reset_result_with_detail(episode, full)),
+            ))),
+        });
     }
     let r = episode.step(action)?;
-    let result = step_result_with_detail(&r, episode.seed(), full);
-    let reset = if mode == AutoReset::SameStep && r.info.outcome.is_some() {
+    let seed = episode.seed();
+    let reset = mode == AutoReset::SameStep && r.info.outcome.is_some();
+    if reset {
         episode.reset(None);
-        Some(reset_result_with_detail(episode, full))
-    } else {
-        None
-    };
-    Ok((Some(result), reset))
+    }
+    Ok(match detail {
+        Detail::Columns => Reply::Rows {
+            row: Row::step(&r, seed),
+            stepped: true,
+            reset: reset.then(|| Box::new(Row::reset(episode))),
+        },
+        _ => Reply::Messages(Box::new((
+            Some(step_result_with_detail(&r, seed, full)),
+            reset.then(|| reset_result_with_detail(episode, full)),
+        ))),
+    })
 }
 
 /// Validates and runs a batch. A short one is locked and stepped right here; a long one is
@@ -268,10 +390,10 @@ pub async fn step_batch(
     prefix: &'static str,
 ) -> Result<(pb::StepBatchResponse, u64), ServiceError> {
     let batch = Batch::validate(&registry, request, max_batch, prefix)?;
-    let (mode, full) = (batch.mode, batch.full);
-    let (results, steps) = if batch.len() < PARALLEL_MIN {
+    let (mode, detail) = (batch.mode, batch.detail);
+    let (response, steps) = if batch.len() < PARALLEL_MIN {
         let work = batch.lock(prefix)?;
-        let outcomes = step_all(work, mode, full);
+        let outcomes = step_all(work, mode, detail);
         batch.finish(&registry, prefix, outcomes)?
     } else {
         let runtime = tokio::runtime::Handle::current();
@@ -285,9 +407,9 @@ pub async fn step_batch(
             let mut helpers = Vec::with_capacity(chunks);
             while work.len() > size {
                 let chunk = work.split_off(work.len() - size.min(work.len() - size));
-                helpers.push(runtime.spawn_blocking(move || step_all(chunk, mode, full)));
+                helpers.push(runtime.spawn_blocking(move || step_all(chunk, mode, detail)));
             }
-            let mut outcomes = step_all(work, mode, full);
+            let mut outcomes = step_all(work, mode, detail);
             for helper in helpers {
                 outcomes.extend(runtime.block_on(helper).map_err(|_| lost())?);
             }
@@ -296,5 +418,5 @@ pub async fn step_batch(
         .await
         .map_err(|_| ServiceError::Internal("a batch worker stopped without an answer".into()))??
     };
-    Ok((pb::StepBatchResponse { results }, steps))
+    Ok((response, steps))
 }

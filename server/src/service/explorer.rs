@@ -187,6 +187,7 @@ impl Shared {
     fn server_info(&self) -> pb::GetServerInfoResponse {
         let mut capabilities = vec![
             "step_batch",
+            "batch_columns",
             "stream_steps",
             "auto_reset_same_step",
             "auto_reset_next_step",

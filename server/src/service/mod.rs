@@ -5,13 +5,15 @@
 //! - `convert`: requests into model inputs (`TryFrom`), model outputs into messages.
 //! - `status`: the one mapping of every failure to its gRPC status.
 //! - `registry`: the episode table (ids, cap, per-episode locks, idle eviction).
-//! - `batch` and `stream`: StepBatch across cores; the bidirectional stream.
+//! - `batch`, `columns` and `stream`: StepBatch across cores, its column-wise reply; the
+//!   bidirectional stream.
 //! - `spec`: observation and action specs and their hash.
 //! - `auth`, `metrics`, `oversize`, `server`: bearer tokens, Prometheus, the status of
 //!   oversized messages, and the assembled server.
 
 mod auth;
 mod batch;
+mod columns;
 mod convert;
 mod explorer;
 mod metrics;

@@ -33,9 +33,13 @@ pub struct Held {
 
 impl Held {
     fn new(episode: Episode) -> Held {
+        // Room for a whole episode up front: a trajectory that grew by doubling would copy
+        // itself and fault in fresh pages as it went. (Pages are only touched as the episode
+        // runs, so a long limit costs address space, not memory.)
+        let room = episode.params().step_limit.min(TRAIL_CAP as u32 - 1);
         let mut held = Held {
             episode,
-            trail: TrajectoryRecorder::new(),
+            trail: TrajectoryRecorder::with_capacity(room),
             version: 0,
         };
         held.record();

@@ -51,6 +51,7 @@ class ResultDetail(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     __slots__ = ()
     RESULT_DETAIL_FULL: _ClassVar[ResultDetail]
     RESULT_DETAIL_VECTOR: _ClassVar[ResultDetail]
+    RESULT_DETAIL_COLUMNS: _ClassVar[ResultDetail]
 
 class EntityKind(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     __slots__ = ()
@@ -79,6 +80,7 @@ AUTO_RESET_SAME_STEP: AutoReset
 AUTO_RESET_NEXT_STEP: AutoReset
 RESULT_DETAIL_FULL: ResultDetail
 RESULT_DETAIL_VECTOR: ResultDetail
+RESULT_DETAIL_COLUMNS: ResultDetail
 ENTITY_KIND_UNSPECIFIED: EntityKind
 ENTITY_KIND_UCAV: EntityKind
 ENTITY_KIND_STATION: EntityKind
@@ -508,10 +510,52 @@ class StepBatchItemResult(_message.Message):
     def __init__(self, episode_id: _Optional[str] = ..., result: _Optional[_Union[StepResult, _Mapping]] = ..., reset: _Optional[_Union[ResetResult, _Mapping]] = ...) -> None: ...
 
 class StepBatchResponse(_message.Message):
-    __slots__ = ("results",)
+    __slots__ = ("results", "columns", "stepped", "reset_items", "resets")
     RESULTS_FIELD_NUMBER: _ClassVar[int]
+    COLUMNS_FIELD_NUMBER: _ClassVar[int]
+    STEPPED_FIELD_NUMBER: _ClassVar[int]
+    RESET_ITEMS_FIELD_NUMBER: _ClassVar[int]
+    RESETS_FIELD_NUMBER: _ClassVar[int]
     results: _containers.RepeatedCompositeFieldContainer[StepBatchItemResult]
-    def __init__(self, results: _Optional[_Iterable[_Union[StepBatchItemResult, _Mapping]]] = ...) -> None: ...
+    columns: BatchColumns
+    stepped: _containers.RepeatedScalarFieldContainer[bool]
+    reset_items: _containers.RepeatedScalarFieldContainer[int]
+    resets: BatchColumns
+    def __init__(self, results: _Optional[_Iterable[_Union[StepBatchItemResult, _Mapping]]] = ..., columns: _Optional[_Union[BatchColumns, _Mapping]] = ..., stepped: _Optional[_Iterable[bool]] = ..., reset_items: _Optional[_Iterable[int]] = ..., resets: _Optional[_Union[BatchColumns, _Mapping]] = ...) -> None: ...
+
+class BatchColumns(_message.Message):
+    __slots__ = ("rows", "observations", "target_tracked", "velocities", "zeta", "rewards", "terminated", "truncated", "outcomes", "steps", "detected", "detection_steps", "collided", "reward_terms", "seeds")
+    ROWS_FIELD_NUMBER: _ClassVar[int]
+    OBSERVATIONS_FIELD_NUMBER: _ClassVar[int]
+    TARGET_TRACKED_FIELD_NUMBER: _ClassVar[int]
+    VELOCITIES_FIELD_NUMBER: _ClassVar[int]
+    ZETA_FIELD_NUMBER: _ClassVar[int]
+    REWARDS_FIELD_NUMBER: _ClassVar[int]
+    TERMINATED_FIELD_NUMBER: _ClassVar[int]
+    TRUNCATED_FIELD_NUMBER: _ClassVar[int]
+    OUTCOMES_FIELD_NUMBER: _ClassVar[int]
+    STEPS_FIELD_NUMBER: _ClassVar[int]
+    DETECTED_FIELD_NUMBER: _ClassVar[int]
+    DETECTION_STEPS_FIELD_NUMBER: _ClassVar[int]
+    COLLIDED_FIELD_NUMBER: _ClassVar[int]
+    REWARD_TERMS_FIELD_NUMBER: _ClassVar[int]
+    SEEDS_FIELD_NUMBER: _ClassVar[int]
+    rows: int
+    observations: _containers.RepeatedScalarFieldContainer[float]
+    target_tracked: _containers.RepeatedScalarFieldContainer[bool]
+    velocities: _containers.RepeatedScalarFieldContainer[float]
+    zeta: _containers.RepeatedScalarFieldContainer[float]
+    rewards: _containers.RepeatedScalarFieldContainer[float]
+    terminated: _containers.RepeatedScalarFieldContainer[bool]
+    truncated: _containers.RepeatedScalarFieldContainer[bool]
+    outcomes: _containers.RepeatedScalarFieldContainer[Outcome]
+    steps: _containers.RepeatedScalarFieldContainer[int]
+    detected: _containers.RepeatedScalarFieldContainer[bool]
+    detection_steps: _containers.RepeatedScalarFieldContainer[int]
+    collided: _containers.RepeatedScalarFieldContainer[bool]
+    reward_terms: _containers.RepeatedScalarFieldContainer[float]
+    seeds: _containers.RepeatedScalarFieldContainer[int]
+    def __init__(self, rows: _Optional[int] = ..., observations: _Optional[_Iterable[float]] = ..., target_tracked: _Optional[_Iterable[bool]] = ..., velocities: _Optional[_Iterable[float]] = ..., zeta: _Optional[_Iterable[float]] = ..., rewards: _Optional[_Iterable[float]] = ..., terminated: _Optional[_Iterable[bool]] = ..., truncated: _Optional[_Iterable[bool]] = ..., outcomes: _Optional[_Iterable[_Union[Outcome, str]]] = ..., steps: _Optional[_Iterable[int]] = ..., detected: _Optional[_Iterable[bool]] = ..., detection_steps: _Optional[_Iterable[int]] = ..., collided: _Optional[_Iterable[bool]] = ..., reward_terms: _Optional[_Iterable[float]] = ..., seeds: _Optional[_Iterable[int]] = ...) -> None: ...
 
 class StreamStepsRequest(_message.Message):
     __slots__ = ("tag", "step", "reset", "observe", "step_batch")
