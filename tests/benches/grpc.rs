@@ -204,32 +204,35 @@ fn main() {
         let (first, second) = ids.split_at(128);
         let (first, second) = (first.to_vec(), second.to_vec());
         let mut c2 = c.clone();
-        let mut calls = 0u64;
-        let cpu = cpu_time();
-        let t = Instant::now();
-        while t.elapsed() < budget {
-            let a = c.step_batch(batch(128, calls, pb::ResultDetail::Full, &first));
-            let b = c2.step_batch(batch(128, calls, pb::ResultDetail::Full, &second));
-            let (a, b) = tokio::join!(a, b);
-            a.unwrap();
-            b.unwrap();
-            calls += 2;
+        for (detail, name) in [
+            (pb::ResultDetail::Full, ""),
+            (pb::ResultDetail::Columns, ", COLUMNS"),
+        ] {
+            let mut calls = 0u64;
+            let cpu = cpu_time();
+            let t = Instant::now();
+            while t.elapsed() < budget {
+                let a = c.step_batch(batch(128, calls, detail, &first));
+                let b = c2.step_batch(batch(128, calls, detail, &second));
+                let (a, b) = tokio::join!(a, b);
+                a.unwrap();
+                b.unwrap();
+                calls += 2;
+            }
+            let elapsed = t.elapsed();
+            let pipelined = (calls * 128) as f64 / elapsed.as_secs_f64();
+            batch_rates.push(pipelined);
+            println!(
+                "StepBatch(2 x 128 in flight{name}):{:>pad$}{:>8.0} env-steps/s  ({})",
+                "",
+                pipelined,
+                cpu_per_step(cpu, calls * 128),
+                pad = 10 - name.len(),
+            );
         }
-        let elapsed = t.elapsed();
-        let pipelined = (calls * 128) as f64 / elapsed.as_secs_f64();
-        println!(
-            "StepBatch(2 x 128 in flight): {:>8.0} env-steps/s  ({})",
-            pipelined,
-            cpu_per_step(cpu, calls * 128)
-        );
 
         // Stream: requests pipelined (a window of 128 in flight) on one stream.
-        let (tx, rx) = tokio::sync::mpsc::channel(128);
-        let mut replies = c
-            .stream_steps(tokio_stream::wrappers::ReceiverStream::new(rx))
-            .await
-            .unwrap()
-            .into_inner();
+        let (tx, mut replies) = open_stream(&mut c, 128).await;
         let total = (200_000.0 * scale) as u64;
         let sender_id = id.clone();
         let sender = tokio::spawn(async move {
@@ -259,7 +262,8 @@ fn main() {
             stream_rate,
             cpu_per_step(cpu, got)
         );
-        // The best of the StepBatch(256) reply forms (FULL, VECTOR, COLUMNS) for the target.
+        // The best of the StepBatch(256) forms (FULL, VECTOR, COLUMNS; one call of 256 or two
+        // of 128 in flight) for the target.
         let best = batch_rates[2..].iter().copied().fold(0.0, f64::max);
         println!(
             "ratios to the model:     unary {:.3}, StepBatch(256) {:.3} (best form {:.3}), stream {:.3}",

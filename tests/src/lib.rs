@@ -179,6 +179,24 @@ pub async fn create_episode(
     (id, reply)
 }
 
+/// Opens a StreamSteps stream: the sender of its requests (a channel of `capacity`) and its
+/// replies.
+pub async fn open_stream(
+    client: &mut ExplorerClient<Channel>,
+    capacity: usize,
+) -> (
+    tokio::sync::mpsc::Sender<pb::StreamStepsRequest>,
+    tonic::Streaming<pb::StreamStepsResponse>,
+) {
+    let (tx, rx) = tokio::sync::mpsc::channel(capacity);
+    let replies = client
+        .stream_steps(tokio_stream::wrappers::ReceiverStream::new(rx))
+        .await
+        .expect("stream")
+        .into_inner();
+    (tx, replies)
+}
+
 /// A Step request.
 pub fn step(id: &str, action: [f64; 2]) -> pb::StepRequest {
     pb::StepRequest {

@@ -183,12 +183,7 @@ async fn columns_in_a_stream_and_a_long_batch() {
         cols.push(create_episode(&mut c, create(2000 + j, limit)).await.0);
     }
     let mode = pb::AutoReset::SameStep;
-    let (tx, rx) = tokio::sync::mpsc::channel(4);
-    let mut replies = c
-        .stream_steps(tokio_stream::wrappers::ReceiverStream::new(rx))
-        .await
-        .unwrap()
-        .into_inner();
+    let (tx, mut replies) = open_stream(&mut c, 4).await;
     for call in 0..6 {
         let want = c
             .step_batch(batch(&items, call, mode, pb::ResultDetail::Full))

@@ -262,12 +262,7 @@ async fn shutdown_drains_open_streams_and_stops() {
     .await;
     let mut c = server.client().await;
     let (id, _) = create_episode(&mut c, create(1, 100)).await;
-    let (tx, rx) = tokio::sync::mpsc::channel(4);
-    let mut replies = c
-        .stream_steps(tokio_stream::wrappers::ReceiverStream::new(rx))
-        .await
-        .unwrap()
-        .into_inner();
+    let (tx, mut replies) = open_stream(&mut c, 4).await;
     tx.send(pb::StreamStepsRequest {
         tag: 1,
         request: Some(pb::stream_steps_request::Request::Step(step(
