@@ -16,7 +16,7 @@ use crate::belief::{BeliefFilter, Percept};
 use crate::checkpoint::{resolve_checkpoint, write_text_atomic};
 use crate::env::{connect, eval_seed, BatchEnv, EpisodeSpec, Sensed};
 use crate::metrics::{EpisodeRecord, EpisodeTracker, JsonlWriter};
-use crate::train::{level_name, machine_description};
+use crate::train::{level_name, machine_description, rule_set_name};
 
 /// What to evaluate.
 #[derive(Debug, Clone)]
@@ -253,12 +253,7 @@ pub fn evaluate(s: &EvalSettings) -> Result<EvalSummary> {
         policy: policy_name,
         agent: agent_desc,
         level: level_name(s.spec.level).into(),
-        rule_set: s
-            .spec
-            .rule_set
-            .as_str_name()
-            .to_lowercase()
-            .replace("rule_set_", ""),
+        rule_set: rule_set_name(s.spec.rule_set),
         episodes: aggregate.episodes,
         wr: aggregate.win_rate(),
         pmc: aggregate.mission_completion(),

@@ -171,6 +171,11 @@ pub fn level_name(l: explorer_proto::v1::Level) -> &'static str {
     }
 }
 
+/// Rule-set name of a spec, as reports write it ("paper", "physical").
+pub fn rule_set_name(r: explorer_proto::v1::RuleSet) -> String {
+    r.as_str_name().to_lowercase().replace("rule_set_", "")
+}
+
 /// Everything the loop mutates.
 struct Learner {
     agent: Agent,
@@ -396,12 +401,7 @@ pub fn train(s: &TrainSettings, stop: Arc<AtomicBool>) -> Result<TrainSummary> {
     let (env, first) = rt.block_on(BatchEnv::create(client, s.spec, &first_seeds, false))?;
     let info = RunInfo {
         level: level_name(s.spec.level).into(),
-        rule_set: s
-            .spec
-            .rule_set
-            .as_str_name()
-            .to_lowercase()
-            .replace("rule_set_", ""),
+        rule_set: rule_set_name(s.spec.rule_set),
         seed: s.seed,
         config: cfg.clone(),
         torch_threads: tch::get_num_threads(),

@@ -121,24 +121,7 @@ async fn health_and_reflection_list_every_method() {
     let file = prost_types::FileDescriptorProto::decode(files[0].as_slice()).unwrap();
     assert_eq!(file.package(), "explorer.v1");
     let methods: Vec<&str> = file.service[0].method.iter().map(|m| m.name()).collect();
-    assert_eq!(
-        methods,
-        [
-            "GetServerInfo",
-            "CreateEpisode",
-            "Reset",
-            "Step",
-            "Observe",
-            "StepBatch",
-            "StreamSteps",
-            "Snapshot",
-            "Restore",
-            "GetState",
-            "CloseEpisode",
-            "ListEpisodes",
-            "Render"
-        ]
-    );
+    assert_eq!(methods, explorer_server::service::METHODS);
     server.stop().await.unwrap();
 }
 

@@ -8,8 +8,7 @@ element (~0.8 µs per observation); read as ``bytes`` it goes to NumPy with one
 in which only that field is ``bytes`` (every other field, number and nesting is the
 protocol's own, so the views cannot go stale), in a private descriptor pool.
 
-The same holds for the packed ``double`` and ``bool`` columns of ``BatchColumns`` (and
-``StepBatchResponse.stepped``), the reply of ``RESULT_DETAIL_COLUMNS``: in the views they are
+The same holds for the packed ``double`` and ``bool`` columns of ``BatchColumns``, the reply of ``RESULT_DETAIL_COLUMNS``: in the views they are
 ``bytes`` too, so a column of N rows reaches NumPy in one ``frombuffer``.
 
 A producer may legally split a packed field into several chunks or send it unpacked; the
@@ -43,7 +42,7 @@ VECTOR_BYTES = 9 * 8
 
 
 # Packed fields read as bytes, besides every double and bool column of BatchColumns.
-_AS_BYTES = {"Observation.vector", "StepBatchResponse.stepped"}
+_AS_BYTES = {"Observation.vector"}
 
 
 def _build_pool() -> descriptor_pool.DescriptorPool:

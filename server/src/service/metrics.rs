@@ -18,8 +18,9 @@ type MethodLabel = [(&'static str, &'static str); 1];
 /// Label set of one method and status code.
 type ErrorLabel = [(&'static str, &'static str); 2];
 
-/// The RPC methods, as labelled.
-pub const METHODS: [&str; 12] = [
+/// The RPC methods of `explorer.v1.Explorer`, as labelled (in the proto's order; the
+/// reflection test checks the list against the served descriptor).
+pub const METHODS: [&str; 13] = [
     "GetServerInfo",
     "CreateEpisode",
     "Reset",
@@ -32,6 +33,7 @@ pub const METHODS: [&str; 12] = [
     "GetState",
     "CloseEpisode",
     "ListEpisodes",
+    "Render",
 ];
 
 fn latency_histogram() -> Histogram {

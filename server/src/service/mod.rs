@@ -28,7 +28,7 @@ pub use auth::BearerAuth;
 pub use batch::{AutoReset, PARALLEL_MIN};
 pub use convert::{parse_action, EpisodeRequest, ACTION_LEN};
 pub use explorer::{ExplorerService, Limits, Shared};
-pub use metrics::{code_name, Metrics};
+pub use metrics::{code_name, Metrics, METHODS};
 pub use registry::{EpisodeGuard, Listed, Registry, Slot, TRAIL_CAP};
 pub use server::{run, run_with_web, shutdown_signal, ServeError, ServerConfig, TlsPem};
 pub use spec::{action_spec, observation_spec, spec_hash, Specs};
