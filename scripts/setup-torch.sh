@@ -41,8 +41,19 @@ fi
 installed="$("$VENV/bin/python" -c 'import torch; print(torch.__version__)' 2>/dev/null || true)"
 # PyPI's Linux wheel reports e.g. "2.13.0+cu128"; compare the release part only.
 if [[ "${installed%%+*}" != "$TORCH_VERSION" ]]; then
-    echo "setup-torch: installing torch==$TORCH_VERSION (found: ${installed:-none})" >&2
-    "$VENV/bin/python" -m pip install --disable-pip-version-check --quiet "torch==$TORCH_VERSION"
+    # The wheels (torch and its CUDA libraries) are ~3 GB to download and ~5 GB installed.
+    # Say so before pip runs out of disk half-way, and keep no second copy in pip's cache.
+    need_mb="${EXPLORER_TORCH_DISK_MB:-9000}"
+    free_mb="$(df -Pm "$(dirname "$VENV")" | awk 'NR == 2 { print $4 }')"
+    if [[ -n "$free_mb" && "$free_mb" -lt "$need_mb" ]]; then
+        echo "setup-torch: installing torch==$TORCH_VERSION needs about $need_mb MB free on" \
+            "$(dirname "$VENV") (download and install); $free_mb MB are free." \
+            "Free some space (cargo clean, ~/.cache/pip) or set EXPLORER_TORCH_DISK_MB." >&2
+        exit 1
+    fi
+    echo "setup-torch: installing torch==$TORCH_VERSION (found: ${installed:-none}; $free_mb MB free)" >&2
+    "$VENV/bin/python" -m pip install --disable-pip-version-check --no-cache-dir --quiet \
+        "torch==$TORCH_VERSION"
 else
     echo "setup-torch: torch $installed already in $VENV" >&2
 fi

@@ -7,7 +7,10 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 root="$(pwd)"
 
-step() { printf '\n==> %s\n' "$*"; }
+# Each step says how much disk is left: torch and the builds need ~12 GB between them.
+step() { printf '\n==> %s (%s MB free)\n' "$*" "$(df -Pm . | awk 'NR == 2 { print $4 }')"; }
+# A from-scratch build gains nothing from incremental state, which would be ~1 GB of disk.
+export CARGO_INCREMENTAL="${CARGO_INCREMENTAL:-0}"
 
 step "format (every crate)"
 cargo fmt --all -- --check

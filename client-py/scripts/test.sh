@@ -21,8 +21,8 @@ fi
 # Reinstall only when pyproject.toml changed since the last install.
 stamp="$venv/.explorer-client-installed"
 if [ ! -f "$stamp" ] || [ "$here/pyproject.toml" -nt "$stamp" ]; then
-    "$venv/bin/python" -m pip install --quiet --upgrade pip
-    "$venv/bin/python" -m pip install --quiet -e "$here[test]"
+    "$venv/bin/python" -m pip install --quiet --no-cache-dir --upgrade pip
+    "$venv/bin/python" -m pip install --quiet --no-cache-dir -e "$here[test]"
     touch "$stamp"
 fi
 
