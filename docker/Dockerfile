@@ -33,11 +33,11 @@ RUN apt-get update \
     && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
 COPY . .
-ENV EXPLORER_VENV=/opt/venv CARGO_TARGET_DIR=/src/target-agent
+ENV EXPLORER_VENV=/opt/venv
 RUN scripts/setup-torch.sh \
     && . /opt/venv/bin/activate \
     && LIBTORCH_USE_PYTORCH=1 cargo build --release --locked -p explorer-agent \
-    && cp target-agent/release/explorer-agent /usr/local/bin/explorer-agent
+    && cp target/release/explorer-agent /usr/local/bin/explorer-agent
 
 FROM debian:bookworm-slim AS agent
 RUN apt-get update \

@@ -7,8 +7,8 @@
 #   scripts/setup-torch.sh            # create .venv if missing, install torch if missing
 #   eval "$(scripts/setup-torch.sh --env)"   # export the build environment into this shell
 #
-# Then build and test the agent (its own target dir keeps it off the shared build lock):
-#   cargo build --release -p explorer-agent
+# Then build and test the agent:
+#   cargo build --release -p explorer-agent       # target/release/explorer-agent
 #   cargo test -p explorer-agent
 # agent/build.rs gives the binary an rpath to torch's lib dir, so it runs without
 # LD_LIBRARY_PATH.
@@ -24,8 +24,9 @@ print_env() {
     echo "export PATH=\"$VENV/bin:\$PATH\""
     echo "export LIBTORCH_USE_PYTORCH=1"
     # tch refuses a libtorch other than the one it was generated for unless told; 0.26 is
-    # generated for 2.13, so no bypass is needed or set.
-    echo "export CARGO_TARGET_DIR=\"\${CARGO_TARGET_DIR:-$ROOT/target-agent}\""
+    # generated for 2.13, so no bypass is needed or set. The agent builds in the workspace's
+    # own target dir: the rpath comes from agent/build.rs, not RUSTFLAGS, so nothing the
+    # server's build made is rebuilt, and the shared dependencies are built once.
 }
 
 if [[ "${1:-}" == "--env" ]]; then

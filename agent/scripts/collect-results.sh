@@ -10,12 +10,12 @@
 #   agent/scripts/collect-results.sh docs/results/agent-60min
 #
 # Run it after the jobs have ended. Environment: BIN (the agent binary, default
-# target-agent/release/explorer-agent).
+# target/release/explorer-agent).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 
 dir="${1:?usage: collect-results.sh DIR}"
-bin="${BIN:-target-agent/release/explorer-agent}"
+bin="${BIN:-target/release/explorer-agent}"
 mkdir -p "$dir/runs" "$dir/eval"
 for job in "$dir"/*/; do
     job="${job%/}"

@@ -25,7 +25,7 @@ EXTRA="${EXTRA:-}"
 scripts/setup-torch.sh
 eval "$(scripts/setup-torch.sh --env)"
 cargo build --release -p explorer-server -p explorer-agent
-BIN="$CARGO_TARGET_DIR/release"
+BIN="${CARGO_TARGET_DIR:-target}/release"
 
 "$BIN/explorer-server" serve --addr "127.0.0.1:$PORT" &
 server=$!
