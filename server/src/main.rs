@@ -7,6 +7,9 @@ use explorer_server::cli::{
     run_baseline, run_serve, BaselineSettings, Cli, Command, ServeSettings,
 };
 
+#[global_allocator]
+static ALLOCATOR: explorer_server::Allocator = explorer_server::Allocator;
+
 fn main() -> ExitCode {
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,

@@ -7,6 +7,10 @@
 
 use std::time::{Duration, Instant};
 
+// The allocator of the explorer-server binary, so that the bench measures the server as shipped.
+#[global_allocator]
+static ALLOCATOR: explorer_server::Allocator = explorer_server::Allocator;
+
 use explorer_server::service::{Limits, ServerConfig};
 use explorer_server::sim::{Cylinder, Episode, Params};
 use explorer_tests::*;
