@@ -171,9 +171,9 @@ async fn columns_equal_the_per_item_reply_in_every_autoreset_mode() {
 async fn columns_in_a_stream_and_a_long_batch() {
     let server = TestServer::start_default().await;
     let mut c = server.client().await;
-    // 100 items: past PARALLEL_MIN, so the batch is stepped in chunks across threads and its
-    // rows must still come back in request order.
-    let n = 100u64;
+    // 150 items: past PARALLEL_MIN, so the batch is stepped in two chunks on two threads and
+    // its rows must still come back in request order.
+    let n = 150u64;
     assert!(n as usize >= explorer_server::service::PARALLEL_MIN);
     let mut items = Vec::new();
     let mut cols = Vec::new();

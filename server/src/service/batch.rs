@@ -14,12 +14,13 @@ use super::registry::{OwnedEpisodeGuard, Registry, Slot};
 use super::status::ServiceError;
 use crate::sim::{Episode, SimError};
 
-/// Batches at least this long are stepped off the async runtime (on its blocking pool) and
-/// split across cores; shorter ones inline, where a hand-off would cost more than it saves.
-pub const PARALLEL_MIN: usize = 64;
-
 /// The fewest items one chunk steps, so that a hand-off to another thread pays for itself.
 const CHUNK_MIN: usize = 64;
+
+/// Batches at least this long are stepped off the async runtime (on its blocking pool) and
+/// split across cores (two chunks at least); shorter ones inline, where a hand-off would cost
+/// more than it saves (~64 items are ~30 µs of model time).
+pub const PARALLEL_MIN: usize = 2 * CHUNK_MIN;
 
 /// The machine's cores, read once.
 fn cores() -> usize {
