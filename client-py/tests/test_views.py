@@ -58,8 +58,8 @@ def test_batch_decoder_falls_back_for_other_encodings(encode) -> None:
 def test_views_read_the_servers_replies_like_the_generated_classes(address: str) -> None:
     with ExplorerClient(address, timeout=CALL_TIMEOUT) as client:
         ids = [client.create("D0", seed=i, privileged_info=True)[0].episode_id for i in range(3)]
-        raw_batch = client._raw_unary("StepBatch", None)
-        raw_step = client._raw_unary("Step", None)
+        raw_batch = client._raw_unary("StepBatch")
+        raw_step = client._raw_unary("Step")
         data = raw_batch(ExplorerClient.step_batch_request(ids, np.full((3, 2), 0.5)).SerializeToString(), timeout=CALL_TIMEOUT)
         real, view = pb.StepBatchResponse.FromString(data), StepBatchResponseView.FromString(data)
         for a, b in zip(real.results, view.results):

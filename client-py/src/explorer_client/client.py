@@ -26,6 +26,7 @@ import numpy.typing as npt
 from grpc_health.v1 import health_pb2, health_pb2_grpc
 
 from . import convert
+from ._core_calls import CoreUnary
 from ._proto import explorer_pb2 as pb
 from ._proto import explorer_pb2_grpc as pb_grpc
 from .errors import (
@@ -74,6 +75,23 @@ Timeout = Union[float, None, _Default]
 
 _SERVICE = pb.DESCRIPTOR.services_by_name["Explorer"].full_name
 _CODE_BY_NUMBER: dict[int, grpc.StatusCode] = {code.value[0]: code for code in grpc.StatusCode}
+
+
+DEFAULT_CHANNEL_OPTIONS: dict[str, Any] = {
+    "grpc.max_receive_message_length": 256 * 1024 * 1024,
+    "grpc.max_send_message_length": 256 * 1024 * 1024,
+    # The client sets no retry policy, and grpcio's retry machinery still buffers every call
+    # (~20 µs of client CPU per Step on the 2-core bench machine).
+    "grpc.enable_retries": 0,
+}
+"""The client's channel options; ``ExplorerClient(options=...)`` replaces any of them."""
+
+
+def _channel_options(options: Sequence[tuple[str, Any]]) -> list[tuple[str, Any]]:
+    """:data:`DEFAULT_CHANNEL_OPTIONS` with ``options`` applied (a name given there wins)."""
+    merged = dict(DEFAULT_CHANNEL_OPTIONS)
+    merged.update(dict(options))
+    return list(merged.items())
 
 
 def _read_pem(value: bytes | str | Path | None) -> bytes | None:
@@ -128,7 +146,8 @@ class ExplorerClient:
         connect_timeout: wait this long for the channel to become ready when the client is
             made, raising :class:`~explorer_client.errors.Unavailable` if it does not;
             ``None`` connects lazily on the first call.
-        options: extra gRPC channel options.
+        options: extra gRPC channel options; they replace the client's own of the same name
+            (``grpc.enable_retries`` is 0 unless given here, max message lengths 256 MiB).
     """
 
     def __init__(
@@ -147,11 +166,7 @@ class ExplorerClient:
     ) -> None:
         self.address = address or os.environ.get(ADDRESS_ENV) or DEFAULT_ADDRESS
         self.timeout = timeout
-        channel_options: list[tuple[str, Any]] = [
-            ("grpc.max_receive_message_length", 256 * 1024 * 1024),
-            ("grpc.max_send_message_length", 256 * 1024 * 1024),
-            *options,
-        ]
+        channel_options = _channel_options(options)
         if server_name:
             channel_options.append(("grpc.ssl_target_name_override", server_name))
         use_tls = tls or any(v is not None for v in (root_certificates, certificate_chain, private_key))
@@ -209,13 +224,12 @@ class ExplorerClient:
         with self._owned_lock:
             self._owned.discard(episode_id)
 
-    def _raw_unary(self, method: str, response: Any | None) -> Callable[..., Any]:
-        """A multicallable for ``method`` that takes an already serialized request (the
+    def _raw_unary(self, method: str) -> CoreUnary:
+        """A callable for ``method`` that takes an already serialized request (the
         environments' hot paths encode their own, see :mod:`explorer_client._wire`) and
-        returns ``response.FromString`` of the reply, or its bytes when ``response`` is None."""
-        path = f"/{_SERVICE}/{method}"
-        deserializer = None if response is None else response.FromString
-        return self._channel.unary_unary(path, request_serializer=None, response_deserializer=deserializer)
+        returns the reply's bytes, on grpcio's core channel where it can
+        (:mod:`explorer_client._core_calls`)."""
+        return CoreUnary(self._channel, f"/{_SERVICE}/{method}")
 
     @property
     def channel(self) -> grpc.Channel:

@@ -150,7 +150,7 @@ class ExplorerEnv(gym.Env[npt.NDArray[Any], npt.NDArray[Any]]):
             self.close()
             raise
         self._encoder = StepEncoder(self.episode_id)
-        self._step_raw = self._client._raw_unary("Step", None)
+        self._step_raw = self._client._raw_unary("Step")
         self._stub = self._client._stub
 
     @property

@@ -1,0 +1,150 @@
+"""The hot paths on grpcio's core channel (``explorer_client._core_calls``): used with the
+installed grpcio, the same answers and the same errors as the public path, the token sent,
+and a fallback that takes over when grpcio's internals differ."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from explorer_client import (
+    DeadlineExceeded,
+    EpisodeNotFound,
+    ExplorerClient,
+    ExplorerEnv,
+    ExplorerVectorEnv,
+    FailedPrecondition,
+    LocalServer,
+    Unauthenticated,
+)
+from explorer_client._core_calls import CORE_CALLS_ENV, CoreUnary
+from explorer_client._wire import StepEncoder
+
+from .conftest import CALL_TIMEOUT
+
+
+def _make(cls: Any, monkeypatch: pytest.MonkeyPatch, core: bool, *args: Any, **kwargs: Any) -> Any:
+    """``cls(*args, **kwargs)`` with the core path on or off for the callables it makes."""
+    with monkeypatch.context() as m:
+        m.setenv(CORE_CALLS_ENV, "1" if core else "0")
+        return cls(*args, **kwargs)
+
+
+def test_the_installed_grpcio_takes_the_core_path(address: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    with _make(ExplorerEnv, monkeypatch, True, "D0", address=address, timeout=CALL_TIMEOUT) as env:
+        assert env._step_raw.on_core
+        env.reset(seed=3)
+        env.step(np.zeros(2, np.float32))
+        assert env._step_raw.on_core  # no fallback happened
+    with _make(ExplorerEnv, monkeypatch, False, "D0", address=address, timeout=CALL_TIMEOUT) as env:
+        assert not env._step_raw.on_core
+
+
+def _episode(env: ExplorerEnv, seed: int, actions: np.ndarray) -> list[tuple[Any, ...]]:
+    def same(info: dict[str, Any]) -> dict[str, Any]:
+        return {k: v for k, v in info.items() if k != "episode_id"}  # two episodes, two ids
+
+    obs, info = env.reset(seed=seed)
+    out: list[tuple[Any, ...]] = [(obs.tobytes(), same(info))]
+    for a in actions:
+        obs, reward, terminated, truncated, info = env.step(a)
+        out.append((obs.tobytes(), reward, terminated, truncated, same(info)))
+        if terminated or truncated:
+            break
+    return out
+
+
+def test_both_paths_give_the_same_episode(address: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    actions = np.random.default_rng(5).uniform(-1, 1, size=(400, 2)).astype(np.float32)
+    runs = []
+    for core in (True, False):
+        with _make(ExplorerEnv, monkeypatch, core, "D0", address=address, timeout=CALL_TIMEOUT) as env:
+            assert env._step_raw.on_core is core
+            runs.append(_episode(env, 11, actions))
+    core_run, public_run = runs
+    assert len(core_run) > 50
+    assert core_run == public_run
+
+
+def test_both_paths_give_the_same_vector_steps(address: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    actions = np.random.default_rng(6).uniform(-1, 1, size=(30, 4, 2)).astype(np.float32)
+    runs = []
+    for core in (True, False):
+        env = _make(ExplorerVectorEnv, monkeypatch, core, 4, "D0", address=address, timeout=CALL_TIMEOUT)
+        try:
+            assert env._step_batch_raw.on_core is core
+            obs, _ = env.reset(seed=21)
+            steps = [obs]
+            for a in actions:
+                obs, rewards, terminated, truncated, infos = env.step(a)
+                steps.extend([obs, rewards, terminated, truncated, infos["step"], infos["outcome"]])
+            runs.append(steps)
+        finally:
+            env.close()
+    for a, b in zip(*runs):
+        np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("core", [True, False])
+def test_errors_are_the_servers_on_both_paths(address: str, monkeypatch: pytest.MonkeyPatch, core: bool) -> None:
+    with ExplorerClient(address, timeout=CALL_TIMEOUT) as client:
+        eid = client.create(None, custom_timing=(1.0, 1))[0].episode_id
+        call = _make(client._raw_unary, monkeypatch, core, "Step")
+        assert call.on_core is core
+        request = StepEncoder(eid).encode(0.0, 0.0)
+        client._call("Step", call, request, CALL_TIMEOUT)  # the one step of its limit
+        with pytest.raises(FailedPrecondition) as ended:
+            client._call("Step", call, request, CALL_TIMEOUT)
+        assert "ended" in ended.value.message and ended.value.method == "Step"
+        client.close_episode(eid)
+        with pytest.raises(EpisodeNotFound) as gone:
+            client._call("Step", call, request, CALL_TIMEOUT)
+        assert eid in gone.value.message
+        with pytest.raises(DeadlineExceeded):  # a deadline already past: never sent
+            client._call("Step", call, request, -1.0)
+
+
+@pytest.mark.parametrize("core", [True, False])
+def test_the_token_goes_with_core_calls(monkeypatch: pytest.MonkeyPatch, core: bool) -> None:
+    with LocalServer(token="core-token") as srv:
+        with _make(ExplorerEnv, monkeypatch, core, "D0", address=srv.address, token="core-token", timeout=CALL_TIMEOUT) as env:
+            assert env._step_raw.on_core is core
+            env.reset(seed=0)
+            assert env.step(np.zeros(2, np.float32))[4]["step"] == 1
+        with ExplorerClient(srv.address, token="core-token", timeout=CALL_TIMEOUT) as good:
+            eid = good.create("D0")[0].episode_id
+        with ExplorerClient(srv.address, token="wrong", timeout=CALL_TIMEOUT) as wrong:
+            call = _make(wrong._raw_unary, monkeypatch, core, "Step")
+            with pytest.raises(Unauthenticated):
+                wrong._call("Step", call, StepEncoder(eid).encode(0.0, 0.0), CALL_TIMEOUT)
+
+
+def test_a_core_channel_unlike_grpcio_186_falls_back_to_the_public_path(
+    address: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    with ExplorerEnv("D0", address=address, timeout=CALL_TIMEOUT) as env:
+        assert env._step_raw.on_core
+
+        def other_signature(self: CoreUnary, *args: Any) -> Any:
+            raise TypeError("segregated_call() takes exactly 8 positional arguments (9 given)")
+
+        monkeypatch.setattr(CoreUnary, "_start", other_signature)
+        env.reset(seed=2)
+        _, _, _, _, info = env.step(np.zeros(2, np.float32))
+        assert info["step"] == 1
+        assert not env._step_raw.on_core
+        assert env.step(np.zeros(2, np.float32))[4]["step"] == 2
+
+
+def test_retries_are_off_unless_the_options_turn_them_on() -> None:
+    from explorer_client.client import _channel_options
+
+    default = dict(_channel_options(()))
+    assert default["grpc.enable_retries"] == 0
+    assert default["grpc.max_receive_message_length"] == 256 * 1024 * 1024
+    given = _channel_options([("grpc.enable_retries", 1), ("grpc.keepalive_time_ms", 10_000)])
+    assert dict(given)["grpc.enable_retries"] == 1
+    assert dict(given)["grpc.keepalive_time_ms"] == 10_000
+    assert [name for name, _ in given].count("grpc.enable_retries") == 1
