@@ -304,6 +304,7 @@ impl BatchEnv {
                     items,
                     auto_reset: pb::AutoReset::Off as i32,
                     detail: detail as i32,
+                    ..Default::default()
                 })
                 .await
                 .context("StepBatch")?

@@ -241,6 +241,7 @@ def test_column_replies_match_single_envs_through_autoresets(address: str, obser
             n, custom_timing=(1.0, limit), autoreset_mode=mode, client=client, observation=observation, dtype=np.float64
         )
         assert envs._use_columns
+        assert envs._encoder.packed  # the server offers batch_packed: ids and actions, no items
         singles = [
             ExplorerEnv(custom_timing=(1.0, limit), client=client, observation=observation, dtype=np.float64) for _ in range(n)
         ]

@@ -20,17 +20,19 @@ def test_step_request_bytes(episode_id: str) -> None:
 @pytest.mark.parametrize("detail", [pb.RESULT_DETAIL_FULL, pb.RESULT_DETAIL_VECTOR, pb.RESULT_DETAIL_COLUMNS])
 @pytest.mark.parametrize("auto_reset", [pb.AUTO_RESET_OFF, pb.AUTO_RESET_SAME_STEP, pb.AUTO_RESET_NEXT_STEP])
 @pytest.mark.parametrize("n", [1, 3, 64, 300])
-def test_step_batch_request_bytes(auto_reset: int, n: int, detail: int) -> None:
+@pytest.mark.parametrize("packed", [False, True])
+def test_step_batch_request_bytes(auto_reset: int, n: int, detail: int, packed: bool) -> None:
     rng = np.random.default_rng(n)
     ids = [f"episode-{i}" * (1 + i % 3) for i in range(n)]  # uneven lengths
-    enc = StepBatchEncoder(ids, auto_reset, detail)
+    enc = StepBatchEncoder(ids, auto_reset, detail, packed=packed)
     for _ in range(3):
         acts = rng.uniform(-2, 2, size=(n, 2))
-        expected = pb.StepBatchRequest(
-            items=[pb.StepBatchItem(episode_id=e, action=a) for e, a in zip(ids, acts.tolist())],
-            auto_reset=auto_reset,
-            detail=detail,
-        ).SerializeToString()
-        assert enc.encode(acts) == expected
+        if packed:
+            message = pb.StepBatchRequest(episode_ids=ids, actions=acts.reshape(-1).tolist(), auto_reset=auto_reset, detail=detail)
+        else:
+            items = [pb.StepBatchItem(episode_id=e, action=a) for e, a in zip(ids, acts.tolist())]
+            message = pb.StepBatchRequest(items=items, auto_reset=auto_reset, detail=detail)
+        assert enc.encode(acts) == message.SerializeToString()
         parsed = pb.StepBatchRequest.FromString(enc.encode(acts.astype(np.float32)))
-        np.testing.assert_array_equal(np.array([list(i.action) for i in parsed.items]), acts.astype(np.float32))
+        got = np.array(parsed.actions).reshape(n, 2) if packed else np.array([list(i.action) for i in parsed.items])
+        np.testing.assert_array_equal(got, acts.astype(np.float32))

@@ -157,42 +157,56 @@ fn main() {
             ids.push(create_episode(&mut c, request(10 + k)).await.0);
         }
         let mut batch_rates = Vec::new();
-        let batch = |size: usize, calls: u64, detail: pb::ResultDetail, ids: &[String]| {
-            pb::StepBatchRequest {
-                items: ids[..size]
-                    .iter()
-                    .enumerate()
-                    .map(|(j, id)| pb::StepBatchItem {
-                        episode_id: id.clone(),
-                        action: action(j as u64, calls).to_vec(),
-                    })
-                    .collect(),
+        // A request in either form: one StepBatchItem per item, or packed (ids and actions).
+        let batch = |size: usize, calls: u64, detail: pb::ResultDetail, ids: &[String], packed| {
+            let mut r = pb::StepBatchRequest {
                 auto_reset: pb::AutoReset::Off as i32,
                 detail: detail as i32,
+                ..Default::default()
+            };
+            for (j, id) in ids[..size].iter().enumerate() {
+                let a = action(j as u64, calls);
+                if packed {
+                    r.episode_ids.push(id.clone());
+                    r.actions.extend_from_slice(&a);
+                } else {
+                    r.items.push(pb::StepBatchItem {
+                        episode_id: id.clone(),
+                        action: a.to_vec(),
+                    });
+                }
             }
+            r
         };
-        for (size, detail) in [
-            (1usize, pb::ResultDetail::Full),
-            (16, pb::ResultDetail::Full),
-            (256, pb::ResultDetail::Full),
-            (256, pb::ResultDetail::Vector),
-            (256, pb::ResultDetail::Columns),
+        let form = |detail: pb::ResultDetail, packed: bool| {
+            let detail = match detail {
+                pb::ResultDetail::Full => "",
+                pb::ResultDetail::Vector => ", VECTOR",
+                pb::ResultDetail::Columns => ", COLUMNS",
+            };
+            format!("{detail}{}", if packed { ", packed" } else { "" })
+        };
+        for (size, detail, packed) in [
+            (1usize, pb::ResultDetail::Full, false),
+            (16, pb::ResultDetail::Full, false),
+            (256, pb::ResultDetail::Full, false),
+            (256, pb::ResultDetail::Vector, false),
+            (256, pb::ResultDetail::Columns, false),
+            (256, pb::ResultDetail::Columns, true),
         ] {
             let mut calls = 0u64;
             let cpu = cpu_time();
             let t = Instant::now();
             while t.elapsed() < budget {
-                c.step_batch(batch(size, calls, detail, &ids)).await.unwrap();
+                c.step_batch(batch(size, calls, detail, &ids, packed))
+                    .await
+                    .unwrap();
                 calls += 1;
             }
             let elapsed = t.elapsed();
             let rate = (calls * size as u64) as f64 / elapsed.as_secs_f64();
             batch_rates.push(rate);
-            let name = match detail {
-                pb::ResultDetail::Full => "",
-                pb::ResultDetail::Vector => ", VECTOR",
-                pb::ResultDetail::Columns => ", COLUMNS",
-            };
+            let name = form(detail, packed);
             println!(
                 "StepBatch({size:>3}{name}):{:>pad$}{:>12.0} env-steps/s  ({} calls, {:.1} µs/call, {})",
                 "",
@@ -200,7 +214,7 @@ fn main() {
                 calls,
                 elapsed.as_secs_f64() * 1e6 / calls as f64,
                 cpu_per_step(cpu, calls * size as u64),
-                pad = 10 - name.len(),
+                pad = 18usize.saturating_sub(name.len()),
             );
         }
         // Two StepBatch(256) calls in flight on the connection (two disjoint episode sets),
@@ -208,16 +222,18 @@ fn main() {
         let (first, second) = ids.split_at(128);
         let (first, second) = (first.to_vec(), second.to_vec());
         let mut c2 = c.clone();
-        for (detail, name) in [
-            (pb::ResultDetail::Full, ""),
-            (pb::ResultDetail::Columns, ", COLUMNS"),
+        for (detail, packed) in [
+            (pb::ResultDetail::Full, false),
+            (pb::ResultDetail::Columns, false),
+            (pb::ResultDetail::Columns, true),
         ] {
+            let name = form(detail, packed);
             let mut calls = 0u64;
             let cpu = cpu_time();
             let t = Instant::now();
             while t.elapsed() < budget {
-                let a = c.step_batch(batch(128, calls, detail, &first));
-                let b = c2.step_batch(batch(128, calls, detail, &second));
+                let a = c.step_batch(batch(128, calls, detail, &first, packed));
+                let b = c2.step_batch(batch(128, calls, detail, &second, packed));
                 let (a, b) = tokio::join!(a, b);
                 a.unwrap();
                 b.unwrap();
@@ -231,7 +247,7 @@ fn main() {
                 "",
                 pipelined,
                 cpu_per_step(cpu, calls * 128),
-                pad = 10 - name.len(),
+                pad = 18usize.saturating_sub(name.len()),
             );
         }
 

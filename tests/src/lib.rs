@@ -205,6 +205,15 @@ pub fn step(id: &str, action: [f64; 2]) -> pb::StepRequest {
     }
 }
 
+/// `request` in the packed form (`episode_ids` and `actions` instead of `items`).
+pub fn packed(mut request: pb::StepBatchRequest) -> pb::StepBatchRequest {
+    for item in std::mem::take(&mut request.items) {
+        request.episode_ids.push(item.episode_id);
+        request.actions.extend(item.action);
+    }
+    request
+}
+
 /// A deterministic action sequence: item `i` of stream `stream`, each component in
 /// [-1.2, 1.2] (slightly outside the box, so that clipping is exercised).
 pub fn action(stream: u64, i: u64) -> [f64; 2] {

@@ -116,6 +116,7 @@ fn batch(
             .collect(),
         auto_reset: mode as i32,
         detail: detail as i32,
+        ..Default::default()
     }
 }
 

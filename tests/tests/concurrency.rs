@@ -237,6 +237,7 @@ async fn vector_detail_carries_the_same_numbers_in_less() {
             }],
             auto_reset: pb::AutoReset::SameStep as i32,
             detail: detail as i32,
+            ..Default::default()
         };
         let full = c
             .step_batch(call(&full_id, pb::ResultDetail::Full))

@@ -2,7 +2,9 @@
 
 Building a ``StepBatchRequest`` of 64 items through the protobuf API costs one Python call per
 action element; here the request's bytes are laid out once and only the 16 bytes of each
-action are rewritten per step, with one NumPy assignment. The encoding is protobuf's canonical
+action are rewritten per step, with one NumPy assignment. In the packed form (servers with the
+``batch_packed`` capability) the actions are the request's last field, so a step's request is
+the fixed prefix followed by the actions' bytes. The encoding is protobuf's canonical
 one for these messages (fields in number order, ``action`` packed little-endian doubles);
 ``tests/test_wire.py`` checks it byte for byte against the protobuf library's own output, so a
 change of the proto that these messages depend on fails there.
@@ -56,6 +58,10 @@ _ITEM_ACTION = _field_number(pb.StepBatchItem, "action")
 _BATCH_ITEMS = _field_number(pb.StepBatchRequest, "items")
 _BATCH_AUTO_RESET = _field_number(pb.StepBatchRequest, "auto_reset")
 _BATCH_DETAIL = _field_number(pb.StepBatchRequest, "detail")
+_BATCH_IDS = _field_number(pb.StepBatchRequest, "episode_ids")
+_BATCH_ACTIONS = _field_number(pb.StepBatchRequest, "actions")
+if not _BATCH_DETAIL < _BATCH_IDS < _BATCH_ACTIONS:
+    raise RuntimeError("StepBatchRequest.actions is no longer its last field")
 
 
 def _item_prefix(episode_field: int, action_field: int, episode_id: str) -> bytes:
@@ -78,9 +84,20 @@ class StepEncoder:
 
 class StepBatchEncoder:
     """Serialized ``StepBatchRequest`` for fixed episode ids, autoreset mode and result
-    detail (``ResultDetail``)."""
+    detail (``ResultDetail``), in the per-item form or, with ``packed``, the packed one."""
 
-    def __init__(self, episode_ids: list[str], auto_reset: int, detail: int = 0) -> None:
+    def __init__(self, episode_ids: list[str], auto_reset: int, detail: int = 0, packed: bool = False) -> None:
+        self.n = len(episode_ids)
+        self.packed = packed
+        if packed:
+            head = _key(_BATCH_AUTO_RESET, 0) + _varint(auto_reset) if auto_reset else b""
+            if detail:
+                head += _key(_BATCH_DETAIL, 0) + _varint(detail)
+            head += b"".join(_len_delimited(_BATCH_IDS, e.encode()) for e in episode_ids)
+            if episode_ids:
+                head += _key(_BATCH_ACTIONS, 2) + _varint(_ACTION_BYTES * self.n)
+            self._head = head
+            return
         chunks: list[bytes] = []
         slots: list[int] = []
         offset = 0
@@ -96,10 +113,11 @@ class StepBatchEncoder:
             tail += _key(_BATCH_DETAIL, 0) + _varint(detail)
         self._template = np.frombuffer(b"".join(chunks) + tail, dtype=np.uint8).copy()
         self._index = (np.asarray(slots, dtype=np.intp)[:, None] + np.arange(_ACTION_BYTES, dtype=np.intp)).reshape(-1)
-        self.n = len(episode_ids)
 
     def encode(self, actions: npt.NDArray[np.float64]) -> bytes:
         """The request for an ``(n, 2)`` array of actions."""
+        if self.packed:
+            return self._head + np.ascontiguousarray(actions, dtype=_LE_F64).tobytes()
         raw = np.ascontiguousarray(actions, dtype=_LE_F64).view(np.uint8).reshape(-1)
         buf = self._template.copy()
         buf[self._index] = raw

@@ -476,7 +476,9 @@ class ExplorerVectorEnv(VectorEnv[npt.NDArray[np.floating[Any]], npt.NDArray[np.
         # predates them.
         self._use_columns = not privileged_info and "batch_columns" in capabilities
         detail = pb.RESULT_DETAIL_COLUMNS if self._use_columns else pb.RESULT_DETAIL_FULL
-        self._encoder = StepBatchEncoder(self.episode_ids, int(self._server_mode), detail)
+        self._encoder = StepBatchEncoder(
+            self.episode_ids, int(self._server_mode), detail, packed="batch_packed" in capabilities
+        )
         self._step_batch_raw = self._client._raw_unary("StepBatch")
         self._obs = np.zeros((num_envs, *self.single_observation_space.shape), dtype=self._dtype)
 

@@ -93,16 +93,27 @@ pub(super) struct Batch {
 }
 
 impl Batch {
-    /// Checks the request: size, modes, ids (known, not repeated) and actions. `prefix` is
-    /// the path of the request in its message (empty for StepBatch, `step_batch.` in a
-    /// stream).
+    /// Checks the request: size, modes, ids (known, not repeated) and actions, in either
+    /// form (`items`, or the packed `episode_ids` and `actions`). `prefix` is the path of the
+    /// request in its message (empty for StepBatch, `step_batch.` in a stream).
     pub(super) fn validate(
         registry: &Registry,
         request: pb::StepBatchRequest,
         max_batch: usize,
         prefix: &str,
     ) -> Result<Batch, ServiceError> {
-        let len = request.items.len();
+        let packed = !request.episode_ids.is_empty() || !request.actions.is_empty();
+        if packed && !request.items.is_empty() {
+            return Err(ServiceError::invalid(
+                format!("{prefix}items"),
+                format!(
+                    "has {} items and episode_ids has {}: allowed one form per request, items or episode_ids with actions",
+                    request.items.len(),
+                    request.episode_ids.len()
+                ),
+            ));
+        }
+        let len = request.items.len().max(request.episode_ids.len());
         if len > max_batch {
             return Err(ServiceError::BatchCap {
                 len,
@@ -111,16 +122,33 @@ impl Batch {
         }
         let mode = AutoReset::from_proto(request.auto_reset, &format!("{prefix}auto_reset"))?;
         let detail = Detail::from_proto(request.detail, &format!("{prefix}detail"))?;
-        let actions = request
-            .items
-            .iter()
-            .enumerate()
-            .map(|(i, item)| parse_action_at(&item.action, || format!("{prefix}items[{i}].action")))
-            .collect::<Result<Vec<_>, _>>()?;
-        let slots = registry.get_many(
-            request.items.iter().map(|item| item.episode_id.as_str()),
-            |i| format!("{prefix}items[{i}].episode_id"),
-        )?;
+        let (ids, actions) = if packed {
+            let actions = packed_actions(&request.actions, request.episode_ids.len(), prefix)?;
+            (request.episode_ids, actions)
+        } else {
+            let actions = request
+                .items
+                .iter()
+                .enumerate()
+                .map(|(i, item)| {
+                    parse_action_at(&item.action, || format!("{prefix}items[{i}].action"))
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            let ids = request
+                .items
+                .into_iter()
+                .map(|item| item.episode_id)
+                .collect();
+            (ids, actions)
+        };
+        let id_field = |i: usize| {
+            if packed {
+                format!("{prefix}episode_ids[{i}]")
+            } else {
+                format!("{prefix}items[{i}].episode_id")
+            }
+        };
+        let slots = registry.get_many(ids.iter().map(String::as_str), id_field)?;
         // Lock order (by episode number) also finds repeated episodes: they sort next to
         // each other, the first occurrence first.
         let mut order: Vec<usize> = (0..len).collect();
@@ -128,20 +156,24 @@ impl Batch {
         for pair in order.windows(2) {
             if slots[pair[0]].number() == slots[pair[1]].number() {
                 let (first, i) = (pair[0], pair[1]);
+                let other = if packed {
+                    format!("episode_ids[{first}]")
+                } else {
+                    format!("items[{first}]")
+                };
                 return Err(ServiceError::invalid(
-                    format!("{prefix}items[{i}].episode_id"),
+                    id_field(i),
                     format!(
-                        "repeats the episode of items[{first}]: allowed each episode at most once per batch"
+                        "repeats the episode of {other}: allowed each episode at most once per batch"
                     ),
                 ));
             }
         }
-        let items = request
-            .items
+        let items = ids
             .into_iter()
             .zip(slots)
             .zip(actions)
-            .map(|((item, slot), action)| (item.episode_id, slot, action))
+            .map(|((id, slot), action)| (id, slot, action))
             .collect();
         Ok(Batch {
             items,
@@ -251,6 +283,35 @@ impl Batch {
         };
         Ok((response, steps))
     }
+}
+
+/// The actions of the packed form: `values` must hold 2 per id, each finite.
+fn packed_actions(values: &[f64], ids: usize, prefix: &str) -> Result<Vec<[f64; 2]>, ServiceError> {
+    if values.len() != 2 * ids {
+        return Err(ServiceError::invalid(
+            format!("{prefix}actions"),
+            format!(
+                "has {} values: allowed exactly 2 per entry of episode_ids (2 × {ids} = {}), each a finite number in [-1, 1] (out-of-range values are clipped)",
+                values.len(),
+                2 * ids
+            ),
+        ));
+    }
+    if let Some(k) = values.iter().position(|v| !v.is_finite()) {
+        return Err(ServiceError::invalid(
+            format!("{prefix}actions[{k}]"),
+            format!(
+                "is {}: allowed a finite number (clipped to [-1, 1]); it is element {} of the action of episode_ids[{}]",
+                values[k],
+                k % 2,
+                k / 2
+            ),
+        ));
+    }
+    Ok(values
+        .chunks_exact(2)
+        .map(|pair| [pair[0], pair[1]])
+        .collect())
 }
 
 /// The reply of `RESULT_DETAIL_COLUMNS` from the items' rows, in request order.

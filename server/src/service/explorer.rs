@@ -188,6 +188,7 @@ impl Shared {
         let mut capabilities = vec![
             "step_batch",
             "batch_columns",
+            "batch_packed",
             "stream_steps",
             "auto_reset_same_step",
             "auto_reset_next_step",

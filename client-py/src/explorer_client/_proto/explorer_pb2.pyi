@@ -490,14 +490,18 @@ class StepBatchItem(_message.Message):
     def __init__(self, episode_id: _Optional[str] = ..., action: _Optional[_Iterable[float]] = ...) -> None: ...
 
 class StepBatchRequest(_message.Message):
-    __slots__ = ("items", "auto_reset", "detail")
+    __slots__ = ("items", "auto_reset", "detail", "episode_ids", "actions")
     ITEMS_FIELD_NUMBER: _ClassVar[int]
     AUTO_RESET_FIELD_NUMBER: _ClassVar[int]
     DETAIL_FIELD_NUMBER: _ClassVar[int]
+    EPISODE_IDS_FIELD_NUMBER: _ClassVar[int]
+    ACTIONS_FIELD_NUMBER: _ClassVar[int]
     items: _containers.RepeatedCompositeFieldContainer[StepBatchItem]
     auto_reset: AutoReset
     detail: ResultDetail
-    def __init__(self, items: _Optional[_Iterable[_Union[StepBatchItem, _Mapping]]] = ..., auto_reset: _Optional[_Union[AutoReset, str]] = ..., detail: _Optional[_Union[ResultDetail, str]] = ...) -> None: ...
+    episode_ids: _containers.RepeatedScalarFieldContainer[str]
+    actions: _containers.RepeatedScalarFieldContainer[float]
+    def __init__(self, items: _Optional[_Iterable[_Union[StepBatchItem, _Mapping]]] = ..., auto_reset: _Optional[_Union[AutoReset, str]] = ..., detail: _Optional[_Union[ResultDetail, str]] = ..., episode_ids: _Optional[_Iterable[str]] = ..., actions: _Optional[_Iterable[float]] = ...) -> None: ...
 
 class StepBatchItemResult(_message.Message):
     __slots__ = ("episode_id", "result", "reset")
