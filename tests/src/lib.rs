@@ -205,6 +205,29 @@ pub fn step(id: &str, action: [f64; 2]) -> pb::StepRequest {
     }
 }
 
+/// A StepBatch with one item per id of `ids`: item j's action is `action(stream + j, call)`.
+pub fn items_batch(
+    stream: u64,
+    ids: &[String],
+    call: u64,
+    mode: pb::AutoReset,
+    detail: pb::ResultDetail,
+) -> pb::StepBatchRequest {
+    pb::StepBatchRequest {
+        items: ids
+            .iter()
+            .enumerate()
+            .map(|(j, id)| pb::StepBatchItem {
+                episode_id: id.clone(),
+                action: action(stream + j as u64, call).to_vec(),
+            })
+            .collect(),
+        auto_reset: mode as i32,
+        detail: detail as i32,
+        ..Default::default()
+    }
+}
+
 /// `request` in the packed form (`episode_ids` and `actions` instead of `items`).
 pub fn packed(mut request: pb::StepBatchRequest) -> pb::StepBatchRequest {
     for item in std::mem::take(&mut request.items) {

@@ -99,27 +99,6 @@ fn assert_same_reply(want: &pb::StepBatchResponse, got: &pb::StepBatchResponse, 
     assert_eq!(resets.rows as usize, reset_items.len(), "{at}: reset rows");
 }
 
-fn batch(
-    ids: &[String],
-    call: u64,
-    mode: pb::AutoReset,
-    detail: pb::ResultDetail,
-) -> pb::StepBatchRequest {
-    pb::StepBatchRequest {
-        items: ids
-            .iter()
-            .enumerate()
-            .map(|(j, id)| pb::StepBatchItem {
-                episode_id: id.clone(),
-                action: action(40 + j as u64, call).to_vec(),
-            })
-            .collect(),
-        auto_reset: mode as i32,
-        detail: detail as i32,
-        ..Default::default()
-    }
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn columns_equal_the_per_item_reply_in_every_autoreset_mode() {
     let server = TestServer::start_default().await;
@@ -153,12 +132,18 @@ async fn columns_equal_the_per_item_reply_in_every_autoreset_mode() {
         }
         for call in 0..calls {
             let want = c
-                .step_batch(batch(&items, call, mode, pb::ResultDetail::Full))
+                .step_batch(items_batch(40, &items, call, mode, pb::ResultDetail::Full))
                 .await
                 .unwrap()
                 .into_inner();
             let got = c
-                .step_batch(batch(&cols, call, mode, pb::ResultDetail::Columns))
+                .step_batch(items_batch(
+                    40,
+                    &cols,
+                    call,
+                    mode,
+                    pb::ResultDetail::Columns,
+                ))
                 .await
                 .unwrap()
                 .into_inner();
@@ -187,13 +172,14 @@ async fn columns_in_a_stream_and_a_long_batch() {
     let (tx, mut replies) = open_stream(&mut c, 4).await;
     for call in 0..6 {
         let want = c
-            .step_batch(batch(&items, call, mode, pb::ResultDetail::Full))
+            .step_batch(items_batch(40, &items, call, mode, pb::ResultDetail::Full))
             .await
             .unwrap()
             .into_inner();
         tx.send(pb::StreamStepsRequest {
             tag: call,
-            request: Some(In::StepBatch(batch(
+            request: Some(In::StepBatch(items_batch(
+                40,
                 &cols,
                 call,
                 mode,

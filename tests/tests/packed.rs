@@ -5,27 +5,6 @@ use explorer_server::service::{Limits, ServerConfig};
 use explorer_tests::*;
 use tonic::Code;
 
-fn items(
-    ids: &[String],
-    call: u64,
-    mode: pb::AutoReset,
-    detail: pb::ResultDetail,
-) -> pb::StepBatchRequest {
-    pb::StepBatchRequest {
-        items: ids
-            .iter()
-            .enumerate()
-            .map(|(j, id)| pb::StepBatchItem {
-                episode_id: id.clone(),
-                action: action(70 + j as u64, call).to_vec(),
-            })
-            .collect(),
-        auto_reset: mode as i32,
-        detail: detail as i32,
-        ..Default::default()
-    }
-}
-
 /// The reply with its episode ids blanked: the two forms step different (twin) episodes.
 fn without_ids(mut reply: pb::StepBatchResponse) -> pb::StepBatchResponse {
     for r in &mut reply.results {
@@ -54,12 +33,12 @@ async fn the_packed_form_steps_and_answers_like_items_in_every_mode() {
             }
             for call in 0..9 {
                 let by_items = c
-                    .step_batch(items(&a, call, mode, detail))
+                    .step_batch(items_batch(70, &a, call, mode, detail))
                     .await
                     .unwrap()
                     .into_inner();
                 let by_packed = c
-                    .step_batch(packed(items(&b, call, mode, detail)))
+                    .step_batch(packed(items_batch(70, &b, call, mode, detail)))
                     .await
                     .unwrap()
                     .into_inner();
