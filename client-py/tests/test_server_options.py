@@ -13,6 +13,7 @@ import pytest
 from explorer_client import (
     ExplorerClient,
     ExplorerEnv,
+    ExplorerVectorEnv,
     LocalServer,
     ResourceExhausted,
     Unauthenticated,
@@ -51,8 +52,6 @@ def test_episodes_beyond_the_cap_are_resource_exhausted(small_server: LocalServe
 
 
 def test_vector_env_larger_than_max_batch_is_refused_before_creating(small_server: LocalServer) -> None:
-    from explorer_client import ExplorerVectorEnv
-
     with pytest.raises(ValueError, match="max_batch"):
         ExplorerVectorEnv(5, address=small_server.address, timeout=CALL_TIMEOUT)
 
@@ -91,6 +90,18 @@ def test_tls(tmp_path: Path) -> None:
             assert "tls" in client.server_info().capabilities
             eid = client.create("D0", seed=2)[0].episode_id
             assert client.step(eid, [0.5, 0.5]).info.step == 1
+            # The environments' hot paths (grpcio's core channel) go over the same TLS channel.
+            with ExplorerEnv("D0", client=client) as env:
+                assert env._step_raw.on_core
+                env.reset(seed=1)
+                assert env.step(np.zeros(2, np.float32))[4]["step"] == 1
+            vec = ExplorerVectorEnv(3, "D0", client=client)
+            try:
+                assert vec._step_batch_raw.on_core
+                vec.reset(seed=1)
+                assert list(vec.step(np.zeros((3, 2), np.float32))[4]["step"]) == [1, 1, 1]
+            finally:
+                vec.close()
         # A plaintext client cannot talk to it.
         plain = ExplorerClient(srv.address, connect_timeout=None, timeout=2.0)
         with pytest.raises(Exception):
