@@ -1,12 +1,13 @@
 #!/usr/bin/env python3
-"""A/B of the environments' hot path: grpcio's core channel against its public multicallable.
+"""A/B of the environments' hot path against grpcio's public API.
 
     client-py/.venv/bin/python client-py/bench/ab_core_calls.py target/release/explorer-server
 
-One server; two ExplorerEnv and two 64-env ExplorerVectorEnv (infos="lean"), one of each
-made with EXPLORER_CLIENT_CORE_CALLS=1 and one with 0, stepped in alternating windows (25
-each) so that both see the same machine load. Prints the best and median window rate and the
-client CPU per call (min and median).
+One server, two ExplorerEnv and two 64-env ExplorerVectorEnv (infos="lean"). One of each is
+made with EXPLORER_CLIENT_CORE_CALLS=1, the default: a lockstep StreamSteps stream on grpcio's
+core channel. The other is made with 0: unary calls through grpcio's public multicallable.
+They are stepped in alternating windows (25 each), so that both see the same machine load.
+Prints the best and median window rate, and the client CPU per call (min and median).
 """
 import os
 import statistics

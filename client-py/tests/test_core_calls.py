@@ -1,11 +1,15 @@
 """The hot paths on grpcio's core channel (``explorer_client._core_calls``): used with the
 installed grpcio, the same answers and the same errors as the public path, the token sent,
-and a fallback that takes over when grpcio's internals differ."""
+a fallback that takes over when grpcio's internals differ, and the lockstep stream's
+deadlines and reopening."""
 
 from __future__ import annotations
 
+import socket
+import time
 from typing import Any
 
+import grpc
 import numpy as np
 import pytest
 
@@ -13,13 +17,14 @@ from explorer_client import (
     DeadlineExceeded,
     EpisodeNotFound,
     ExplorerClient,
+    ExplorerError,
     ExplorerEnv,
     ExplorerVectorEnv,
     FailedPrecondition,
     LocalServer,
     Unauthenticated,
 )
-from explorer_client._core_calls import CORE_CALLS_ENV, CoreUnary
+from explorer_client._core_calls import CORE_CALLS_ENV, CoreUnary, LockstepStream
 from explorer_client._wire import StepEncoder
 
 from .conftest import CALL_TIMEOUT
@@ -87,11 +92,12 @@ def test_both_paths_give_the_same_vector_steps(address: str, monkeypatch: pytest
         np.testing.assert_array_equal(a, b)
 
 
-@pytest.mark.parametrize("core", [True, False])
-def test_errors_are_the_servers_on_both_paths(address: str, monkeypatch: pytest.MonkeyPatch, core: bool) -> None:
+@pytest.mark.parametrize("path", ["stream", "core", "public"])
+def test_errors_are_the_servers_on_every_path(address: str, monkeypatch: pytest.MonkeyPatch, path: str) -> None:
     with ExplorerClient(address, timeout=CALL_TIMEOUT) as client:
         eid = client.create(None, custom_timing=(1.0, 1))[0].episode_id
-        call = _make(client._raw_unary, monkeypatch, core, "Step")
+        core = path != "public"
+        call: Any = _make(client._lockstep if path == "stream" else client._raw_unary, monkeypatch, core, "Step")
         assert call.on_core is core
         request = StepEncoder(eid).encode(0.0, 0.0)
         client._call("Step", call, request, CALL_TIMEOUT)  # the one step of its limit
@@ -102,8 +108,11 @@ def test_errors_are_the_servers_on_both_paths(address: str, monkeypatch: pytest.
         with pytest.raises(EpisodeNotFound) as gone:
             client._call("Step", call, request, CALL_TIMEOUT)
         assert eid in gone.value.message
-        with pytest.raises(DeadlineExceeded):  # a deadline already past: never sent
-            client._call("Step", call, request, -1.0)
+        if path != "stream":  # (the stream's deadline: test_a_late_stream_reply_is_deadline_exceeded)
+            with pytest.raises(DeadlineExceeded):  # a deadline already past: never sent
+                client._call("Step", call, request, -1.0)
+        if path == "stream":
+            call.close()
 
 
 @pytest.mark.parametrize("core", [True, False])
@@ -127,15 +136,51 @@ def test_a_core_channel_unlike_grpcio_186_falls_back_to_the_public_path(
     with ExplorerEnv("D0", address=address, timeout=CALL_TIMEOUT) as env:
         assert env._step_raw.on_core
 
-        def other_signature(self: CoreUnary, *args: Any) -> Any:
+        def other_signature(self: Any, *args: Any) -> Any:
             raise TypeError("segregated_call() takes exactly 8 positional arguments (9 given)")
 
         monkeypatch.setattr(CoreUnary, "_start", other_signature)
+        monkeypatch.setattr(LockstepStream, "_open", other_signature)
         env.reset(seed=2)
         _, _, _, _, info = env.step(np.zeros(2, np.float32))
         assert info["step"] == 1
-        assert not env._step_raw.on_core
+        assert not env._step_raw.on_core and not env._step_raw._fallback.on_core
         assert env.step(np.zeros(2, np.float32))[4]["step"] == 2
+
+
+def test_a_late_stream_reply_is_deadline_exceeded() -> None:
+    # A TCP listener that never speaks HTTP/2: the stream's first request never gets a reply,
+    # and the watchdog ends it at the request's deadline.
+    with socket.socket() as listener:
+        listener.bind(("127.0.0.1", 0))
+        listener.listen()
+        address = f"127.0.0.1:{listener.getsockname()[1]}"
+        with ExplorerClient(address, connect_timeout=None, timeout=CALL_TIMEOUT) as client:
+            stream = client._lockstep("Step")
+            start = time.monotonic()
+            with pytest.raises(DeadlineExceeded) as late:
+                client._call("Step", stream, StepEncoder("ep-1").encode(0.0, 0.0), 0.3)
+            assert 0.3 <= time.monotonic() - start < 5.0
+            assert "0.3 s" in late.value.message
+            stream.close()
+
+
+def test_a_stream_the_server_ended_is_reopened(address: str) -> None:
+    with ExplorerClient(address, timeout=CALL_TIMEOUT) as client:
+        eid = client.create(None, custom_timing=(1.0, 100))[0].episode_id
+        stream = client._lockstep("Step")
+        request = StepEncoder(eid).encode(0.0, 0.0)
+        assert client._call("Step", stream, request, CALL_TIMEOUT)
+        first = stream._call
+        # A request over the server's message limit ends the stream with its status.
+        with pytest.raises(ExplorerError) as ended:
+            client._call("Step", stream, b"\x00" * (65 << 20), CALL_TIMEOUT)
+        assert ended.value.code in (grpc.StatusCode.RESOURCE_EXHAUSTED, grpc.StatusCode.UNAVAILABLE)
+        assert stream._call is None
+        reply = client._call("Step", stream, request, CALL_TIMEOUT)  # a new stream
+        assert stream._call is not None and stream._call is not first
+        assert client.observe(eid).info.step == 2 and reply
+        stream.close()
 
 
 def test_retries_are_off_unless_the_options_turn_them_on() -> None:

@@ -24,8 +24,9 @@ alike.
 from __future__ import annotations
 
 import os
+import threading
 import time
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, NoReturn, Sequence
 
 import grpc
 
@@ -138,3 +139,214 @@ class CoreUnary:
         if message is None:
             raise CoreRpcError(grpc.StatusCode.INTERNAL, "the server answered OK without a message", None)
         return message
+
+
+_STATUS_BY_NUMBER: dict[int, grpc.StatusCode] = {code.value[0]: code for code in grpc.StatusCode}
+_WATCH_PERIOD = 0.05  # s: how often a lockstep stream's watchdog checks the deadline
+
+
+def _varint(data: bytes, at: int) -> tuple[int, int]:
+    """The varint at ``data[at:]`` and the offset after it."""
+    value = shift = 0
+    while True:
+        byte = data[at]
+        at += 1
+        value |= (byte & 0x7F) << shift
+        if byte < 0x80:
+            return value, at
+        shift += 7
+
+
+def _key(field: int) -> bytes:
+    """The key byte of length-delimited field ``field`` (< 16)."""
+    return bytes([field << 3 | 2])
+
+
+class LockstepStream:
+    """``(request: bytes, timeout=, metadata=) -> bytes`` for one method (``Step`` or
+    ``StepBatch``) sent as that request kind on one ``StreamSteps`` call, one request at a time.
+
+    A unary call sets up a call, headers and trailers every time; a message on an open stream
+    needs none of that (on the bench, ~75 against ~130 µs of client CPU per ``Step``). The
+    request bytes are the unary request's (the stream request wraps them with the kind's field
+    and tag 0), and the result is the unary reply's bytes (the stream reply unwrapped), so
+    callers cannot tell the paths apart, except that errors name their fields with the stream's
+    prefix (``step.action[0]``).
+
+    - The stream opens on the first call and again after it broke (the server stopped or
+      drained, or a deadline cancelled it).
+    - An error reply raises :class:`CoreRpcError` with its code and message; the stream goes
+      on.
+    - ``timeout`` is per request: a watchdog thread (one per stream, waking every 50 ms) cancels
+      the stream with DEADLINE_EXCEEDED when a reply is late.
+    - Without the core channel (see the module), or when opening fails the way a different
+      grpcio would make it fail, every call goes to ``fallback`` instead.
+    """
+
+    def __init__(self, channel: grpc.Channel, service: str, kind: str, fallback: CoreUnary) -> None:
+        from ._proto import explorer_pb2 as pb
+
+        self._fallback = fallback
+        self._method = f"/{service}/StreamSteps".encode()
+        core = getattr(channel, "_channel", None) if core_calls_enabled() else None
+        self._core: Any = core if core is not None and hasattr(core, "segregated_call") else None
+        request_field = pb.StreamStepsRequest.DESCRIPTOR.fields_by_name[kind].number
+        self._reply_field = pb.StreamStepsResponse.DESCRIPTOR.fields_by_name[kind].number
+        self._error_field = pb.StreamStepsResponse.DESCRIPTOR.fields_by_name["error"].number
+        if max(request_field, self._reply_field, self._error_field) >= 16:
+            raise RuntimeError("StreamSteps fields are no longer numbered below 16")
+        self._request_key = _key(request_field)
+        self._reply_key = _key(self._reply_field)[0]
+        self._response_type = pb.StreamStepsResponse
+        self._call: Any = None
+        self._status: Any = None
+        # The pending request: its number, and the time.monotonic() by which its reply is due
+        # (0: none), shared with the watchdog under the lock.
+        self._lock = threading.Lock()
+        self._seq = 0
+        self._deadline = 0.0
+        self._timeout: float | None = None
+        self._cancelled_seq = -1  # the request the watchdog cancelled the stream for
+        self._watchdog: threading.Thread | None = None
+        self._stop = threading.Event()
+
+    @property
+    def on_core(self) -> bool:
+        """Whether calls go over the stream (False after a fallback)."""
+        return self._core is not None
+
+    def __call__(self, request: bytes, timeout: float | None = None, metadata: Metadata | None = None) -> bytes:
+        if self._core is None:
+            return self._fallback(request, timeout=timeout, metadata=metadata)
+        if self._call is None:
+            try:
+                self._open(metadata)
+            except (TypeError, AttributeError):
+                self._core = None  # grpcio's internals differ from 1.86's: nothing was sent
+                return self._fallback(request, timeout=timeout, metadata=metadata)
+        message = self._request_key + _encode_varint(len(request)) + request
+        self._seq += 1
+        seq = self._seq
+        if timeout is not None:
+            self._ensure_watchdog()
+            with self._lock:
+                self._deadline = time.monotonic() + max(timeout, 0.0)
+                self._timeout = timeout
+        try:
+            try:
+                reply = self._exchange(message)
+            except CoreRpcError:
+                if self._cancelled_seq in (-1, seq):
+                    raise
+                # The watchdog cancelled the stream for the previous request just as its
+                # reply came: this one was never sent. Send it on a new stream.
+                self._cancelled_seq = -1
+                self._open(metadata)
+                reply = self._exchange(message)
+        finally:
+            if timeout is not None:
+                with self._lock:
+                    self._deadline = 0.0
+        return self._unwrap(reply)
+
+    def _open(self, metadata: Metadata | None) -> None:
+        md = tuple(metadata) if metadata else None
+        self._status = None
+        self._call = self._core.segregated_call(
+            cygrpc.PropagationConstants.GRPC_PROPAGATE_DEFAULTS,
+            self._method,
+            None,
+            None,
+            md,
+            None,
+            (
+                ((cygrpc.SendInitialMetadataOperation(md, 0),), None),
+                ((cygrpc.ReceiveInitialMetadataOperation(0),), None),
+                ((cygrpc.ReceiveStatusOnClientOperation(0),), None),
+            ),
+            None,
+            None,
+        )
+
+    def _exchange(self, message: bytes) -> bytes:
+        """Sends one request and returns the raw reply; raises when the stream ended."""
+        call = self._call
+        try:
+            call.operate((cygrpc.SendMessageOperation(message, 0), cygrpc.ReceiveMessageOperation(0)), None)
+        except Exception:  # noqa: BLE001 - a call that has ended refuses new operations (KeyError in 1.86)
+            self._call = None
+            raise CoreRpcError(grpc.StatusCode.UNAVAILABLE, "the stream has ended", None) from None
+        reply: bytes | None = None
+        answered = False
+        while not answered or (reply is None and self._status is None):
+            event = call.next_event()
+            for operation in event.batch_operations:
+                kind = operation.type()
+                if kind == cygrpc.OperationType.receive_message:
+                    reply = operation.message()
+                    answered = True
+                elif kind == cygrpc.OperationType.receive_status_on_client:
+                    self._status = operation
+        if reply is not None:
+            return reply
+        # The stream ended (the server stopped, or the watchdog cancelled it): the next call
+        # opens a new one.
+        status, self._call = self._status, None
+        code = _common.CYGRPC_STATUS_CODE_TO_STATUS_CODE.get(status.code(), grpc.StatusCode.UNKNOWN)
+        if code is grpc.StatusCode.OK:
+            raise CoreRpcError(grpc.StatusCode.UNAVAILABLE, "the server ended the stream", None)
+        return _raise(code, status.details(), status.trailing_metadata())
+
+    def _unwrap(self, reply: bytes) -> bytes:
+        """The inner reply of a ``StreamStepsResponse`` with tag 0: key, length, bytes."""
+        if reply and reply[0] == self._reply_key:
+            length, at = _varint(reply, 1)
+            if at + length == len(reply):
+                return reply[at:]
+        message = self._response_type.FromString(reply)  # not the one-field layout: the general way
+        which = message.WhichOneof("response")
+        if which == "error":
+            code = _STATUS_BY_NUMBER.get(message.error.code, grpc.StatusCode.UNKNOWN)
+            return _raise(code, message.error.message, None)
+        field = self._response_type.DESCRIPTOR.fields_by_name.get(which or "")
+        if field is None or field.number != self._reply_field:
+            raise CoreRpcError(grpc.StatusCode.INTERNAL, f"unexpected stream reply {which!r}", None)
+        return bytes(getattr(message, which).SerializeToString())
+
+    def _ensure_watchdog(self) -> None:
+        if self._watchdog is None:
+            self._watchdog = threading.Thread(target=self._watch, name="explorer-stream-deadline", daemon=True)
+            self._watchdog.start()
+
+    def _watch(self) -> None:
+        while not self._stop.wait(_WATCH_PERIOD):
+            with self._lock:
+                call = self._call
+                if self._deadline and call is not None and time.monotonic() > self._deadline:
+                    call.cancel(cygrpc.StatusCode.deadline_exceeded, f"no reply within {self._timeout} s")
+                    self._cancelled_seq = self._seq
+                    self._deadline = 0.0
+
+    def close(self) -> None:
+        """Ends the stream (cancelling it) and the watchdog."""
+        self._stop.set()
+        call, self._call = self._call, None
+        if call is not None:
+            call.cancel(cygrpc.StatusCode.cancelled, "closed by the client")
+            while self._status is None:
+                for operation in call.next_event().batch_operations:
+                    if operation.type() == cygrpc.OperationType.receive_status_on_client:
+                        self._status = operation
+
+
+def _encode_varint(value: int) -> bytes:
+    out = bytearray()
+    while value >= 0x80:
+        out.append(value & 0x7F | 0x80)
+        value >>= 7
+    out.append(value)
+    return bytes(out)
+
+
+def _raise(code: grpc.StatusCode, details: str | None, trailing: Metadata | None) -> NoReturn:
+    raise CoreRpcError(code, details, trailing)

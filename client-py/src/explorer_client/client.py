@@ -26,7 +26,7 @@ import numpy.typing as npt
 from grpc_health.v1 import health_pb2, health_pb2_grpc
 
 from . import convert
-from ._core_calls import CoreUnary
+from ._core_calls import CoreUnary, LockstepStream
 from ._proto import explorer_pb2 as pb
 from ._proto import explorer_pb2_grpc as pb_grpc
 from .errors import (
@@ -230,6 +230,13 @@ class ExplorerClient:
         returns the reply's bytes, on grpcio's core channel where it can
         (:mod:`explorer_client._core_calls`)."""
         return CoreUnary(self._channel, f"/{_SERVICE}/{method}")
+
+    def _lockstep(self, method: str) -> LockstepStream:
+        """As :meth:`_raw_unary` for ``Step`` or ``StepBatch``, but sent on a StreamSteps
+        stream of its own, one request at a time (:class:`~explorer_client._core_calls.LockstepStream`);
+        the caller closes it."""
+        kind = {"Step": "step", "StepBatch": "step_batch"}[method]
+        return LockstepStream(self._channel, _SERVICE, kind, self._raw_unary(method))
 
     @property
     def channel(self) -> grpc.Channel:

@@ -150,7 +150,7 @@ class ExplorerEnv(gym.Env[npt.NDArray[Any], npt.NDArray[Any]]):
             self.close()
             raise
         self._encoder = StepEncoder(self.episode_id)
-        self._step_raw = self._client._raw_unary("Step")
+        self._step_raw = self._client._lockstep("Step")
         self._stub = self._client._stub
 
     @property
@@ -214,6 +214,9 @@ class ExplorerEnv(gym.Env[npt.NDArray[Any], npt.NDArray[Any]]):
 
     def close(self) -> None:
         """Close the episode on the server, then the client and local server this env owns."""
+        stream = getattr(self, "_step_raw", None)
+        if stream is not None:
+            stream.close()
         client = getattr(self, "_client", None)
         if client is not None and not client.closed:
             if self.episode_id is not None and not self._owns_client:

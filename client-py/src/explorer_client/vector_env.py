@@ -479,7 +479,7 @@ class ExplorerVectorEnv(VectorEnv[npt.NDArray[np.floating[Any]], npt.NDArray[np.
         self._encoder = StepBatchEncoder(
             self.episode_ids, int(self._server_mode), detail, packed="batch_packed" in capabilities
         )
-        self._step_batch_raw = self._client._raw_unary("StepBatch")
+        self._step_batch_raw = self._client._lockstep("StepBatch")
         self._obs = np.zeros((num_envs, *self.single_observation_space.shape), dtype=self._dtype)
 
     @property
@@ -563,6 +563,9 @@ class ExplorerVectorEnv(VectorEnv[npt.NDArray[np.floating[Any]], npt.NDArray[np.
 
     def close_extras(self, **kwargs: Any) -> None:
         """Close the sub-episodes, then the client and local server this env owns."""
+        stream = getattr(self, "_step_batch_raw", None)
+        if stream is not None:
+            stream.close()
         client = getattr(self, "_client", None)
         if client is not None and not client.closed:
             if self._owns_client:
