@@ -1,23 +1,30 @@
-"""Unary calls of the environments' hot paths (``Step``, ``StepBatch``) issued on grpcio's core
-channel, under its public multicallable.
+"""The environments' hot paths (``Step``, ``StepBatch``) on grpcio's core channel, under its
+public multicallables.
 
 grpcio's ``UnaryUnaryMultiCallable.__call__`` wraps every call in Python bookkeeping: an RPC
 state object, metadata and compression plumbing, an event handler and an observability hook.
-On the 2-core bench machine that is about 35 µs of the ~165 µs of client CPU that one ``Step``
-costs. The core channel under it (``grpc._cython.cygrpc``) takes the same six batch operations
-in one ``segregated_call``; :class:`CoreUnary` issues them itself and reads the reply and the
-status straight from the completed batch.
+On the 2-core bench machine that is about 35 µs of the ~165 µs of client CPU that one unary
+``Step`` costs, and the call's own set-up (headers, trailers, a new HTTP/2 stream) is most of
+the rest. So:
 
-That is grpcio's private API, so:
+- :class:`LockstepStream`, what the environments use: one ``StreamSteps`` call per
+  environment, one request at a time, each request and reply the unary method's own bytes
+  wrapped in the stream's message. About 75 µs of client CPU per ``Step``.
+- :class:`CoreUnary`: the six batch operations of one unary call issued in one
+  ``segregated_call``, reading the reply and the status straight from the completed batch.
+  It is the stream's fallback.
 
-- it is used only when the channel exposes it (grpcio ≥ 1.86, the package's minimum): a
-  ``TypeError`` or ``AttributeError`` raised while the call is being set up, before anything
-  is sent, switches that callable to the public path for good;
-- ``EXPLORER_CLIENT_CORE_CALLS=0`` in the environment turns it off;
+Both are grpcio's private API, so:
+
+- they are used only when the channel exposes it (grpcio ≥ 1.86, the package's minimum);
+- a ``TypeError`` or ``AttributeError`` raised while a call is being set up, before anything
+  is sent, switches that callable to its fallback for good (the stream to :class:`CoreUnary`,
+  which falls back to the public multicallable);
+- ``EXPLORER_CLIENT_CORE_CALLS=0`` in the environment turns both off;
 - the tests run the environments both ways and compare them (``tests/test_core_calls.py``).
 
 A failed call raises :class:`CoreRpcError`, a ``grpc.RpcError`` with the ``code()``,
-``details()`` and ``trailing_metadata()`` of grpcio's own error, so callers treat both paths
+``details()`` and ``trailing_metadata()`` of grpcio's own error, so callers treat every path
 alike.
 """
 
