@@ -193,3 +193,23 @@ def test_retries_are_off_unless_the_options_turn_them_on() -> None:
     assert dict(given)["grpc.enable_retries"] == 1
     assert dict(given)["grpc.keepalive_time_ms"] == 10_000
     assert [name for name, _ in given].count("grpc.enable_retries") == 1
+
+
+def test_an_unclosed_stream_does_not_outlive_its_env(address: str) -> None:
+    import gc
+    import threading
+    import weakref
+
+    with ExplorerClient(address, timeout=CALL_TIMEOUT) as client:
+        eid = client.create("D0")[0].episode_id
+        stream = client._lockstep("Step")
+        client._call("Step", stream, StepEncoder(eid).encode(0.0, 0.0), CALL_TIMEOUT)
+        watchdog = stream._watchdog
+        assert watchdog is not None and watchdog.is_alive()
+        ref = weakref.ref(stream)
+        del stream
+        gc.collect()
+        assert ref() is None
+        watchdog.join(timeout=2.0)
+        assert not watchdog.is_alive()
+        assert all(t is not watchdog for t in threading.enumerate())

@@ -33,6 +33,7 @@ from __future__ import annotations
 import os
 import threading
 import time
+import weakref
 from typing import Any, Callable, NoReturn, Sequence
 
 import grpc
@@ -322,17 +323,20 @@ class LockstepStream:
 
     def _ensure_watchdog(self) -> None:
         if self._watchdog is None:
-            self._watchdog = threading.Thread(target=self._watch, name="explorer-stream-deadline", daemon=True)
+            # The thread holds the stream weakly, so an env that is never closed does not keep
+            # it (or the thread) alive.
+            self._watchdog = threading.Thread(
+                target=_watch, args=(weakref.ref(self), self._stop), name="explorer-stream-deadline", daemon=True
+            )
             self._watchdog.start()
 
-    def _watch(self) -> None:
-        while not self._stop.wait(_WATCH_PERIOD):
-            with self._lock:
-                call = self._call
-                if self._deadline and call is not None and time.monotonic() > self._deadline:
-                    call.cancel(cygrpc.StatusCode.deadline_exceeded, f"no reply within {self._timeout} s")
-                    self._cancelled_seq = self._seq
-                    self._deadline = 0.0
+    def _enforce_deadline(self) -> None:
+        with self._lock:
+            call = self._call
+            if self._deadline and call is not None and time.monotonic() > self._deadline:
+                call.cancel(cygrpc.StatusCode.deadline_exceeded, f"no reply within {self._timeout} s")
+                self._cancelled_seq = self._seq
+                self._deadline = 0.0
 
     def close(self) -> None:
         """Ends the stream (cancelling it) and the watchdog."""
@@ -344,6 +348,16 @@ class LockstepStream:
                 for operation in call.next_event().batch_operations:
                     if operation.type() == cygrpc.OperationType.receive_status_on_client:
                         self._status = operation
+
+
+def _watch(stream: "weakref.ref[LockstepStream]", stop: threading.Event) -> None:
+    """The watchdog of a :class:`LockstepStream`, until it is closed or collected."""
+    while not stop.wait(_WATCH_PERIOD):
+        alive = stream()
+        if alive is None:
+            return
+        alive._enforce_deadline()
+        del alive
 
 
 def _encode_varint(value: int) -> bytes:
