@@ -179,6 +179,20 @@ pub async fn create_episode(
     (id, reply)
 }
 
+/// Twin episodes: for each (seed, step limit), two episodes created alike, one in each list,
+/// so that two forms of a request can step the same trajectories side by side.
+pub async fn twin_episodes(
+    client: &mut ExplorerClient<Channel>,
+    specs: impl IntoIterator<Item = (u64, u32)>,
+) -> (Vec<String>, Vec<String>) {
+    let (mut a, mut b) = (Vec::new(), Vec::new());
+    for (seed, limit) in specs {
+        a.push(create_episode(client, create(seed, limit)).await.0);
+        b.push(create_episode(client, create(seed, limit)).await.0);
+    }
+    (a, b)
+}
+
 /// Opens a StreamSteps stream: the sender of its requests (a channel of `capacity`) and its
 /// replies.
 pub async fn open_stream(

@@ -111,25 +111,15 @@ async fn columns_equal_the_per_item_reply_in_every_autoreset_mode() {
         // Twin episodes: the same seeds and limits, one set answered per item, one in columns.
         // Without autoreset the limits are long enough for every call to step.
         let calls = 12u64;
-        let mut items = Vec::new();
-        let mut cols = Vec::new();
-        for (j, &limit) in LIMITS.iter().enumerate() {
-            let limit = if mode == pb::AutoReset::Off {
-                100
-            } else {
-                limit
-            };
-            items.push(
-                create_episode(&mut c, create(900 + j as u64, limit))
-                    .await
-                    .0,
-            );
-            cols.push(
-                create_episode(&mut c, create(900 + j as u64, limit))
-                    .await
-                    .0,
-            );
-        }
+        let limit = |l: u32| if mode == pb::AutoReset::Off { 100 } else { l };
+        let (items, cols) = twin_episodes(
+            &mut c,
+            LIMITS
+                .iter()
+                .enumerate()
+                .map(|(j, &l)| (900 + j as u64, limit(l))),
+        )
+        .await;
         for call in 0..calls {
             let want = c
                 .step_batch(items_batch(40, &items, call, mode, pb::ResultDetail::Full))
@@ -161,13 +151,7 @@ async fn columns_in_a_stream_and_a_long_batch() {
     // its rows must still come back in request order.
     let n = 150u64;
     assert!(n as usize >= explorer_server::service::PARALLEL_MIN);
-    let mut items = Vec::new();
-    let mut cols = Vec::new();
-    for j in 0..n {
-        let limit = 3 + (j % 7) as u32;
-        items.push(create_episode(&mut c, create(2000 + j, limit)).await.0);
-        cols.push(create_episode(&mut c, create(2000 + j, limit)).await.0);
-    }
+    let (items, cols) = twin_episodes(&mut c, (0..n).map(|j| (2000 + j, 3 + (j % 7) as u32))).await;
     let mode = pb::AutoReset::SameStep;
     let (tx, mut replies) = open_stream(&mut c, 4).await;
     for call in 0..6 {

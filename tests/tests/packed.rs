@@ -25,12 +25,8 @@ async fn the_packed_form_steps_and_answers_like_items_in_every_mode() {
         ] {
             // Twin episodes (same seeds and staggered step limits), one set per form; 150 of
             // each, so that the batch is also stepped in chunks on two threads.
-            let (mut a, mut b) = (Vec::new(), Vec::new());
-            for j in 0..150u64 {
-                let limit = 2 + (j % 5) as u32;
-                a.push(create_episode(&mut c, create(500 + j, limit)).await.0);
-                b.push(create_episode(&mut c, create(500 + j, limit)).await.0);
-            }
+            let (a, b) =
+                twin_episodes(&mut c, (0..150u64).map(|j| (500 + j, 2 + (j % 5) as u32))).await;
             for call in 0..9 {
                 let by_items = c
                     .step_batch(items_batch(70, &a, call, mode, detail))
@@ -173,6 +169,19 @@ async fn packed_errors_name_the_packed_fields() {
             .into_inner();
         assert_eq!(seen.info.unwrap().step, 0, "{id}");
     }
+    // An ended episode is named by its place in episode_ids.
+    let (ended, _) = create_episode(&mut c, create(3, 1)).await;
+    c.step(step(&ended, [0.0, 0.0])).await.unwrap();
+    let e = c
+        .step_batch(req(&[&x, &ended], vec![0.0; 4]))
+        .await
+        .unwrap_err();
+    assert_status(
+        &e,
+        Code::FailedPrecondition,
+        None,
+        "`episode_ids[1]`: the episode has ended",
+    );
     // In a stream the path is prefixed with the request's field.
     use pb::stream_steps_request::Request as In;
     use pb::stream_steps_response::Response as Out;

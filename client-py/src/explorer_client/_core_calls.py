@@ -34,12 +34,14 @@ import os
 import threading
 import time
 import weakref
-from typing import Any, Callable, NoReturn, Sequence
+from typing import Any, Callable, Sequence
 
 import grpc
 
-try:  # grpcio's private modules: absent or different in other versions
-    from grpc import _common
+from ._wire import _key, _len_delimited
+from .errors import status_code
+
+try:  # grpcio's private module: absent or different in other versions
     from grpc._cython import cygrpc
 
     _HAVE_CORE = True
@@ -57,6 +59,12 @@ Metadata = Sequence[tuple[str, str]]
 def core_calls_enabled() -> bool:
     """Whether new :class:`CoreUnary` callables try the core channel (see the module)."""
     return _HAVE_CORE and os.environ.get(CORE_CALLS_ENV, "1") != "0"
+
+
+def _core_channel(channel: grpc.Channel) -> Any:
+    """The Cython channel under ``channel``, or None where it is off or absent."""
+    core = getattr(channel, "_channel", None) if core_calls_enabled() else None
+    return core if core is not None and hasattr(core, "segregated_call") else None
 
 
 class CoreRpcError(grpc.RpcError):
@@ -87,8 +95,7 @@ class CoreUnary:
             path, request_serializer=None, response_deserializer=None
         )
         self._method = path.encode()
-        core = getattr(channel, "_channel", None) if core_calls_enabled() else None
-        self._core: Any = core if core is not None and hasattr(core, "segregated_call") else None
+        self._core: Any = _core_channel(channel)
 
     @property
     def on_core(self) -> bool:
@@ -141,7 +148,7 @@ class CoreUnary:
                 status = operation
         if status is None:
             raise CoreRpcError(grpc.StatusCode.UNKNOWN, "the call completed without a status", None)
-        code = _common.CYGRPC_STATUS_CODE_TO_STATUS_CODE.get(status.code(), grpc.StatusCode.UNKNOWN)
+        code = status_code(status.code())
         if code is not grpc.StatusCode.OK:
             raise CoreRpcError(code, status.details(), status.trailing_metadata())
         if message is None:
@@ -149,7 +156,6 @@ class CoreUnary:
         return message
 
 
-_STATUS_BY_NUMBER: dict[int, grpc.StatusCode] = {code.value[0]: code for code in grpc.StatusCode}
 _WATCH_PERIOD = 0.05  # s: how often a lockstep stream's watchdog checks the deadline
 
 
@@ -163,11 +169,6 @@ def _varint(data: bytes, at: int) -> tuple[int, int]:
         if byte < 0x80:
             return value, at
         shift += 7
-
-
-def _key(field: int) -> bytes:
-    """The key byte of length-delimited field ``field`` (< 16)."""
-    return bytes([field << 3 | 2])
 
 
 class LockstepStream:
@@ -196,15 +197,13 @@ class LockstepStream:
 
         self._fallback = fallback
         self._method = f"/{service}/StreamSteps".encode()
-        core = getattr(channel, "_channel", None) if core_calls_enabled() else None
-        self._core: Any = core if core is not None and hasattr(core, "segregated_call") else None
-        request_field = pb.StreamStepsRequest.DESCRIPTOR.fields_by_name[kind].number
+        self._core: Any = _core_channel(channel)
+        self._request_field = pb.StreamStepsRequest.DESCRIPTOR.fields_by_name[kind].number
         self._reply_field = pb.StreamStepsResponse.DESCRIPTOR.fields_by_name[kind].number
-        self._error_field = pb.StreamStepsResponse.DESCRIPTOR.fields_by_name["error"].number
-        if max(request_field, self._reply_field, self._error_field) >= 16:
-            raise RuntimeError("StreamSteps fields are no longer numbered below 16")
-        self._request_key = _key(request_field)
-        self._reply_key = _key(self._reply_field)[0]
+        reply_key = _key(self._reply_field, 2)
+        if len(reply_key) != 1:
+            raise RuntimeError("StreamStepsResponse's reply fields are no longer numbered below 16")
+        self._reply_key = reply_key[0]
         self._response_type = pb.StreamStepsResponse
         self._call: Any = None
         self._status: Any = None
@@ -232,7 +231,7 @@ class LockstepStream:
             except (TypeError, AttributeError):
                 self._core = None  # grpcio's internals differ from 1.86's: nothing was sent
                 return self._fallback(request, timeout=timeout, metadata=metadata)
-        message = self._request_key + _encode_varint(len(request)) + request
+        message = _len_delimited(self._request_field, request)
         self._seq += 1
         seq = self._seq
         if timeout is not None:
@@ -300,10 +299,10 @@ class LockstepStream:
         # The stream ended (the server stopped, or the watchdog cancelled it): the next call
         # opens a new one.
         status, self._call = self._status, None
-        code = _common.CYGRPC_STATUS_CODE_TO_STATUS_CODE.get(status.code(), grpc.StatusCode.UNKNOWN)
+        code = status_code(status.code())
         if code is grpc.StatusCode.OK:
             raise CoreRpcError(grpc.StatusCode.UNAVAILABLE, "the server ended the stream", None)
-        return _raise(code, status.details(), status.trailing_metadata())
+        raise CoreRpcError(code, status.details(), status.trailing_metadata())
 
     def _unwrap(self, reply: bytes) -> bytes:
         """The inner reply of a ``StreamStepsResponse`` with tag 0: key, length, bytes."""
@@ -314,12 +313,11 @@ class LockstepStream:
         message = self._response_type.FromString(reply)  # not the one-field layout: the general way
         which = message.WhichOneof("response")
         if which == "error":
-            code = _STATUS_BY_NUMBER.get(message.error.code, grpc.StatusCode.UNKNOWN)
-            return _raise(code, message.error.message, None)
+            raise CoreRpcError(status_code(message.error.code), message.error.message, None)
         field = self._response_type.DESCRIPTOR.fields_by_name.get(which or "")
         if field is None or field.number != self._reply_field:
             raise CoreRpcError(grpc.StatusCode.INTERNAL, f"unexpected stream reply {which!r}", None)
-        return bytes(getattr(message, which).SerializeToString())
+        return getattr(message, which).SerializeToString()
 
     def _ensure_watchdog(self) -> None:
         if self._watchdog is None:
@@ -358,16 +356,3 @@ def _watch(stream: "weakref.ref[LockstepStream]", stop: threading.Event) -> None
             return
         alive._enforce_deadline()
         del alive
-
-
-def _encode_varint(value: int) -> bytes:
-    out = bytearray()
-    while value >= 0x80:
-        out.append(value & 0x7F | 0x80)
-        value >>= 7
-    out.append(value)
-    return bytes(out)
-
-
-def _raise(code: grpc.StatusCode, details: str | None, trailing: Metadata | None) -> NoReturn:
-    raise CoreRpcError(code, details, trailing)

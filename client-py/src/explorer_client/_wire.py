@@ -82,6 +82,14 @@ class StepEncoder:
         return self._prefix + self._pack(a0, a1)
 
 
+def _modes(auto_reset: int, detail: int) -> bytes:
+    """The ``auto_reset`` and ``detail`` fields of a StepBatchRequest (absent when 0)."""
+    out = _key(_BATCH_AUTO_RESET, 0) + _varint(auto_reset) if auto_reset else b""
+    if detail:
+        out += _key(_BATCH_DETAIL, 0) + _varint(detail)
+    return out
+
+
 class StepBatchEncoder:
     """Serialized ``StepBatchRequest`` for fixed episode ids, autoreset mode and result
     detail (``ResultDetail``), in the per-item form or, with ``packed``, the packed one."""
@@ -90,9 +98,7 @@ class StepBatchEncoder:
         self.n = len(episode_ids)
         self.packed = packed
         if packed:
-            head = _key(_BATCH_AUTO_RESET, 0) + _varint(auto_reset) if auto_reset else b""
-            if detail:
-                head += _key(_BATCH_DETAIL, 0) + _varint(detail)
+            head = _modes(auto_reset, detail)
             head += b"".join(_len_delimited(_BATCH_IDS, e.encode()) for e in episode_ids)
             if episode_ids:
                 head += _key(_BATCH_ACTIONS, 2) + _varint(_ACTION_BYTES * self.n)
@@ -108,10 +114,7 @@ class StepBatchEncoder:
             slots.append(offset + len(head) + len(body))
             chunks.append(chunk)
             offset += len(chunk)
-        tail = _key(_BATCH_AUTO_RESET, 0) + _varint(auto_reset) if auto_reset else b""
-        if detail:
-            tail += _key(_BATCH_DETAIL, 0) + _varint(detail)
-        self._template = np.frombuffer(b"".join(chunks) + tail, dtype=np.uint8).copy()
+        self._template = np.frombuffer(b"".join(chunks) + _modes(auto_reset, detail), dtype=np.uint8).copy()
         self._index = (np.asarray(slots, dtype=np.intp)[:, None] + np.arange(_ACTION_BYTES, dtype=np.intp)).reshape(-1)
 
     def encode(self, actions: npt.NDArray[np.float64]) -> bytes:

@@ -36,6 +36,7 @@ from .errors import (
     Unavailable,
     Unimplemented,
     from_rpc_error,
+    status_code,
     _BY_CODE,
 )
 from .types import (
@@ -74,7 +75,6 @@ DEFAULT = _Default()
 Timeout = Union[float, None, _Default]
 
 _SERVICE = pb.DESCRIPTOR.services_by_name["Explorer"].full_name
-_CODE_BY_NUMBER: dict[int, grpc.StatusCode] = {code.value[0]: code for code in grpc.StatusCode}
 
 
 DEFAULT_CHANNEL_OPTIONS: dict[str, Any] = {
@@ -503,7 +503,7 @@ class StepStream:
             raise ServerError(f"reply tag {reply.tag} does not match request tag {tag}", method="StreamSteps")
         which = reply.WhichOneof("response")
         if which == "error":
-            code = _CODE_BY_NUMBER.get(reply.error.code, grpc.StatusCode.UNKNOWN)
+            code = status_code(reply.error.code)
             cls = _BY_CODE.get(code, ServerError)
             raise cls(reply.error.message, code=code, method=f"StreamSteps.{kind}")
         if which != kind:

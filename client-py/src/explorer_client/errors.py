@@ -124,6 +124,15 @@ _BY_CODE: dict[grpc.StatusCode, type[ExplorerError]] = {
 }
 
 
+_CODE_BY_NUMBER: dict[int, grpc.StatusCode] = {code.value[0]: code for code in grpc.StatusCode}
+
+
+def status_code(number: int) -> grpc.StatusCode:
+    """The ``grpc.StatusCode`` of a status number (google.rpc.Code; grpcio's core uses the
+    same numbers), UNKNOWN for one it does not know."""
+    return _CODE_BY_NUMBER.get(number, grpc.StatusCode.UNKNOWN)
+
+
 def from_rpc_error(err: grpc.RpcError, method: str = "") -> ExplorerError:
     """The :class:`ExplorerError` for a failed call, keeping the server's message."""
     code_fn = getattr(err, "code", None)

@@ -97,6 +97,9 @@ class _BatchDecoder:
         # Fixed by each episode's resolved parameters at creation: the same on every step.
         self.rule_set = rule_set
         self.collision_sampling = collision_sampling
+        # The two constant label columns by row count, copied out each step (np.full of an
+        # object array costs ~5 µs, a copy ~0.4 µs).
+        self._labels: dict[int, tuple[npt.NDArray[Any], npt.NDArray[Any]]] = {}
         self._outcomes = np.array([OUTCOME_LABELS[k] for k in range(max(OUTCOME_LABELS) + 1)], dtype=object)
 
     def _read(self, o: Any, info: Any, acc: "_Acc") -> None:
@@ -173,6 +176,12 @@ class _BatchDecoder:
         assert detected is not None and collided is not None and tracked is not None
         assert terms is not None and seeds is not None
         k = len(step)
+        labels = self._labels.get(k)
+        if labels is None:
+            labels = self._labels[k] = (
+                np.full(k, self.rule_set, dtype=object),
+                np.full(k, self.collision_sampling, dtype=object),
+            )
         cols: dict[str, npt.NDArray[Any]] = {
             "episode_id": self.episode_ids[rows],
             "step": step,
@@ -185,8 +194,8 @@ class _BatchDecoder:
             "reward_tracking": terms[:, 1].copy(),
             "reward_sacrifice": terms[:, 2].copy(),
             "seed": seeds,
-            "rule_set": np.full(k, self.rule_set, dtype=object),
-            "collision_sampling": np.full(k, self.collision_sampling, dtype=object),
+            "rule_set": labels[0].copy(),
+            "collision_sampling": labels[1].copy(),
         }
         if self.privileged:
             assert truth is not None

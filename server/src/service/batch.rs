@@ -82,12 +82,40 @@ impl Detail {
     }
 }
 
+/// The form a StepBatchRequest gives its items in, which names their fields in errors.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Form {
+    /// `items`: one StepBatchItem each.
+    Items,
+    /// `episode_ids` with `actions`.
+    Packed,
+}
+
+impl Form {
+    /// The path of item `i` (`items[i]` or `episode_ids[i]`).
+    fn item(self, i: usize) -> String {
+        match self {
+            Form::Items => format!("items[{i}]"),
+            Form::Packed => format!("episode_ids[{i}]"),
+        }
+    }
+
+    /// The path of item `i`'s episode id.
+    fn id(self, i: usize) -> String {
+        match self {
+            Form::Items => format!("items[{i}].episode_id"),
+            Form::Packed => format!("episode_ids[{i}]"),
+        }
+    }
+}
+
 /// A batch whose ids and actions have been checked.
 #[derive(Debug)]
 pub(super) struct Batch {
     items: Vec<(String, Arc<Slot>, [f64; 2])>,
     mode: AutoReset,
     detail: Detail,
+    form: Form,
     /// Item indices in lock order.
     order: Vec<usize>,
 }
@@ -102,8 +130,12 @@ impl Batch {
         max_batch: usize,
         prefix: &str,
     ) -> Result<Batch, ServiceError> {
-        let packed = !request.episode_ids.is_empty() || !request.actions.is_empty();
-        if packed && !request.items.is_empty() {
+        let form = if request.episode_ids.is_empty() && request.actions.is_empty() {
+            Form::Items
+        } else {
+            Form::Packed
+        };
+        if form == Form::Packed && !request.items.is_empty() {
             return Err(ServiceError::invalid(
                 format!("{prefix}items"),
                 format!(
@@ -122,7 +154,7 @@ impl Batch {
         }
         let mode = AutoReset::from_proto(request.auto_reset, &format!("{prefix}auto_reset"))?;
         let detail = Detail::from_proto(request.detail, &format!("{prefix}detail"))?;
-        let (ids, actions) = if packed {
+        let (ids, actions) = if form == Form::Packed {
             let actions = packed_actions(&request.actions, request.episode_ids.len(), prefix)?;
             (request.episode_ids, actions)
         } else {
@@ -141,14 +173,9 @@ impl Batch {
                 .collect();
             (ids, actions)
         };
-        let id_field = |i: usize| {
-            if packed {
-                format!("{prefix}episode_ids[{i}]")
-            } else {
-                format!("{prefix}items[{i}].episode_id")
-            }
-        };
-        let slots = registry.get_many(ids.iter().map(String::as_str), id_field)?;
+        let slots = registry.get_many(ids.iter().map(String::as_str), |i| {
+            format!("{prefix}{}", form.id(i))
+        })?;
         // Lock order (by episode number) also finds repeated episodes: they sort next to
         // each other, the first occurrence first.
         let mut order: Vec<usize> = (0..len).collect();
@@ -156,15 +183,11 @@ impl Batch {
         for pair in order.windows(2) {
             if slots[pair[0]].number() == slots[pair[1]].number() {
                 let (first, i) = (pair[0], pair[1]);
-                let other = if packed {
-                    format!("episode_ids[{first}]")
-                } else {
-                    format!("items[{first}]")
-                };
                 return Err(ServiceError::invalid(
-                    id_field(i),
+                    format!("{prefix}{}", form.id(i)),
                     format!(
-                        "repeats the episode of {other}: allowed each episode at most once per batch"
+                        "repeats the episode of {}: allowed each episode at most once per batch",
+                        form.item(first)
                     ),
                 ));
             }
@@ -179,6 +202,7 @@ impl Batch {
             items,
             mode,
             detail,
+            form,
             order,
         })
     }
@@ -199,7 +223,7 @@ impl Batch {
                 if let Some(outcome) = episode.outcome() {
                     return Err(ServiceError::sim(
                         SimError::EpisodeEnded { outcome },
-                        format!("{prefix}items[{i}]"),
+                        format!("{prefix}{}", self.form.item(i)),
                     ));
                 }
             }
@@ -236,7 +260,10 @@ impl Batch {
                     }
                 }
                 Ok(Err(e)) => {
-                    failure = Some(ServiceError::sim(e.clone(), format!("{prefix}items[{i}]")))
+                    failure = Some(ServiceError::sim(
+                        e.clone(),
+                        format!("{prefix}{}", self.form.item(*i)),
+                    ))
                 }
                 Err(_) => {
                     // A model bug: the episode's state is unknown, so it is dropped.
