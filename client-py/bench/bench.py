@@ -13,8 +13,13 @@ recommended: ``cargo build --release -p explorer-server``). It measures, each fo
 - for reference, the raw client paths under them: ``ExplorerClient.step`` (typed results) and
   the pipelined stream (``StepStream``, ``--pipeline`` requests in flight).
 
-Targets (the issue): ≥ 5 000 steps/s single-env and ≥ 100 000 env-steps/s with 64 envs. The
-figures depend on the machine's cores: client and server share them here.
+Targets (the issue): ≥ 5 000 steps/s single-env and ≥ 100 000 env-steps/s with 64 envs.
+
+Each measurement runs in two layouts (``--layout``): ``shared``, client and server free to use
+every CPU, and ``colocated``, this process (gRPC's threads included) and the local server all
+on one CPU (``--cpu``), which saves each lockstep step two cross-CPU wake-ups. On a VM with few
+vCPUs these are slow, and the colocated layout is much faster; see
+:mod:`explorer_client.affinity`.
 """
 
 from __future__ import annotations
@@ -26,11 +31,12 @@ import platform
 import sys
 import time
 from contextlib import ExitStack
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
-from explorer_client import ExplorerClient, ExplorerEnv, ExplorerVectorEnv, FailedPrecondition, LocalServer
+from explorer_client import ExplorerClient, ExplorerEnv, ExplorerVectorEnv, FailedPrecondition, LocalServer, find_server_binary, pin_process
+from explorer_client.affinity import process_cpus
 
 
 CPU_US: dict[str, float] = {}
@@ -86,7 +92,7 @@ def bench_client_step(address: str, seconds: float, level: str) -> float:
             if client.step(eid, actions[i & 4095]).done:
                 client.reset(eid)
 
-        n, dt = _timed(one, seconds)
+        n, dt = _timed(one, seconds, name="client_step_per_s")
         return n / dt
 
 
@@ -128,6 +134,39 @@ def bench_vector(address: str, seconds: float, level: str, num_envs: int, infos:
         envs.close()
 
 
+def measure(address: str, args: argparse.Namespace) -> dict[str, float]:
+    """Every figure of the bench against the server at ``address``."""
+    n = args.num_envs
+    return {
+        "env_steps_per_s": bench_env(address, args.seconds, args.level),
+        "client_step_per_s": bench_client_step(address, args.seconds, args.level),
+        "stream_pipelined_steps_per_s": bench_stream(address, args.seconds, args.level, args.pipeline),
+        f"vector_env_{n}_env_steps_per_s": bench_vector(address, args.seconds, args.level, n),
+        f"vector_env_{n}_lean_env_steps_per_s": bench_vector(address, args.seconds, args.level, n, "lean"),
+    }
+
+
+def run_layout(layout: str, args: argparse.Namespace) -> dict[str, Any]:
+    """The figures of one layout: ``shared`` (client and server free to use every CPU) or
+    ``colocated`` (this process, its gRPC threads and a local server all on ``args.cpu``;
+    an external server's placement is up to whoever started it)."""
+    previous = pin_process({args.cpu}) if layout == "colocated" else None
+    CPU_US.clear()
+    try:
+        with ExitStack() as stack:
+            address = args.address
+            if address is None:
+                server = stack.enter_context(LocalServer())  # inherits this process's CPUs
+                address = server.address
+            figures: dict[str, Any] = dict(measure(address, args))
+        figures["client_cpu_us_per_call"] = dict(CPU_US)
+        figures["cpus"] = sorted(process_cpus())
+        return figures
+    finally:
+        if previous is not None:
+            pin_process(previous)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--address", help="a running server (default: start a local one)")
@@ -135,43 +174,47 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--level", default="D0")
     parser.add_argument("--num-envs", type=int, default=64)
     parser.add_argument("--pipeline", type=int, default=32, help="stream requests in flight")
+    parser.add_argument(
+        "--layout",
+        choices=("shared", "colocated", "both"),
+        default=None,
+        help="where client and server run: free to use every CPU (shared), both on --cpu (colocated), "
+        "or one after the other (both; the default with a local server, shared with --address)",
+    )
+    parser.add_argument("--cpu", type=int, default=None, help="the CPU of the colocated layout (default: the lowest allowed)")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     args = parser.parse_args(argv)
+    layout = args.layout or ("shared" if args.address else "both")
+    if args.cpu is None:
+        args.cpu = min(process_cpus())
+    layouts = ("shared", "colocated") if layout == "both" else (layout,)
+    if args.address is not None and "colocated" in layouts:
+        print(f"note: only this client is pinned to CPU {args.cpu}; pin the server yourself (taskset -c {args.cpu} ...)", file=sys.stderr)
 
-    with ExitStack() as stack:
-        address = args.address
-        if address is None:
-            server = stack.enter_context(LocalServer())
-            address = server.address
-            binary = str(server.binary)
-        else:
-            binary = "(external)"
-        figures = {
-            "env_steps_per_s": bench_env(address, args.seconds, args.level),
-            "client_step_per_s": bench_client_step(address, args.seconds, args.level),
-            "stream_pipelined_steps_per_s": bench_stream(address, args.seconds, args.level, args.pipeline),
-            f"vector_env_{args.num_envs}_env_steps_per_s": bench_vector(address, args.seconds, args.level, args.num_envs),
-            f"vector_env_{args.num_envs}_lean_env_steps_per_s": bench_vector(
-                address, args.seconds, args.level, args.num_envs, "lean"
-            ),
-        }
+    results = {name: run_layout(name, args) for name in layouts}
     meta = {
         "python": platform.python_version(),
         "cpus": os.cpu_count(),
-        "server": binary,
+        "server": "(external)" if args.address else str(find_server_binary()),
         "level": args.level,
         "seconds": args.seconds,
     }
     if args.json:
-        print(json.dumps({**meta, **figures, "client_cpu_us_per_call": CPU_US}))
-    else:
-        print(f"explorer-client bench: {meta}, load average {os.getloadavg()[0]:.2f}")
-        targets = {"env_steps_per_s": 5_000, f"vector_env_{args.num_envs}_env_steps_per_s": 100_000}
-        for name, value in figures.items():
-            target = targets.get(name)
+        print(json.dumps({**meta, "layouts": results}))
+        return 0
+    print(f"explorer-client bench: {meta}, load average {os.getloadavg()[0]:.2f}")
+    targets = {"env_steps_per_s": 5_000, f"vector_env_{args.num_envs}_env_steps_per_s": 100_000}
+    for name, figures in results.items():
+        where = "client and server free to use every CPU" if name == "shared" else f"client and server on CPU {args.cpu}"
+        print(f"layout {name} ({where}; this process on CPUs {figures['cpus']}):")
+        for key, value in figures.items():
+            if not isinstance(value, float):
+                continue
+            target = targets.get(key)
             verdict = "" if target is None else f"  (target ≥ {target:,}: {'met' if value >= target else 'NOT met'})"
-            cpu = f"  [client CPU {CPU_US[name]:,.0f} µs/call]" if name in CPU_US else ""
-            print(f"  {name:<36} {value:>12,.0f}{verdict}{cpu}")
+            cpu = figures["client_cpu_us_per_call"].get(key)
+            cpu_text = "" if cpu is None else f"  [client CPU {cpu:,.0f} µs/call]"
+            print(f"  {key:<36} {value:>12,.0f}{verdict}{cpu_text}")
     return 0
 
 

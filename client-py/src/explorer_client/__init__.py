@@ -6,11 +6,14 @@
   ``Explorer-D3-v1``, registered on import).
 - :class:`ExplorerVectorEnv` — N episodes as a ``gymnasium.vector.VectorEnv`` over StepBatch.
 - :class:`LocalServer` — start a local ``explorer-server`` for notebooks and tests.
+- :func:`pin_process` — run this process (and a local server) on chosen CPUs
+  (:mod:`explorer_client.affinity`: when lockstep stepping gains from it).
 """
 
 from __future__ import annotations
 
 from . import errors
+from .affinity import pin_process
 from .client import ADDRESS_ENV, DEFAULT_ADDRESS, ExplorerClient, StepStream
 from .env import ExplorerEnv
 from .errors import (
@@ -86,5 +89,6 @@ __all__ = [
     "Unimplemented",
     "errors",
     "find_server_binary",
+    "pin_process",
     "register_envs",
 ]

@@ -25,10 +25,12 @@ import tempfile
 import time
 import weakref
 from pathlib import Path
-from typing import IO, Sequence
+from typing import IO, Iterable, Sequence
 
 import grpc
 from grpc_health.v1 import health_pb2, health_pb2_grpc
+
+from .affinity import cpu_set
 
 __all__ = ["LocalServer", "find_server_binary", "ServerBinaryNotFound", "ServerStartError", "SERVER_BIN_ENV"]
 
@@ -111,6 +113,9 @@ class LocalServer:
         args: extra arguments after ``serve --addr HOST:PORT`` (e.g. ``["--max-batch", "8"]``).
         startup_timeout: seconds to wait for SERVING.
         env: extra environment variables for the child.
+        cpus: CPU numbers the server may run on (its CPU affinity, which also sizes its
+            thread pools); default: those of the calling thread. See
+            :mod:`explorer_client.affinity` for when pinning pays off.
     """
 
     def __init__(
@@ -125,6 +130,7 @@ class LocalServer:
         args: Sequence[str] = (),
         startup_timeout: float = 30.0,
         env: dict[str, str] | None = None,
+        cpus: Iterable[int] | None = None,
     ) -> None:
         self.binary = Path(binary) if binary is not None else find_server_binary()
         self.host = host
@@ -137,6 +143,7 @@ class LocalServer:
         self.args = list(args)
         self.startup_timeout = startup_timeout
         self.env = env
+        self.cpus = None if cpus is None else cpu_set(cpus)
         self._process: subprocess.Popen[bytes] | None = None
         self._log: IO[bytes] | None = None
         self._token_dir: tempfile.TemporaryDirectory[str] | None = None
@@ -191,7 +198,10 @@ class LocalServer:
     def _spawn(self, port: int) -> None:
         self.port = port
         self._log = tempfile.NamedTemporaryFile(prefix="explorer-server-", suffix=".log", delete=False)
-        cmd = [sys.executable, "-I", str(_WATCHDOG), str(self.binary), "serve", "--addr", f"{self.host}:{port}", *self.args]
+        cmd = [sys.executable, "-I", str(_WATCHDOG)]
+        if self.cpus is not None:
+            cmd += ["--cpus", ",".join(map(str, sorted(self.cpus)))]
+        cmd += [str(self.binary), "serve", "--addr", f"{self.host}:{port}", *self.args]
         if self.token is not None:
             self._token_dir = tempfile.TemporaryDirectory(prefix="explorer-token-")
             token_file = Path(self._token_dir.name) / "token"
