@@ -5,6 +5,7 @@ deadlines and reopening."""
 
 from __future__ import annotations
 
+import dataclasses
 import socket
 import time
 from typing import Any
@@ -90,6 +91,41 @@ def test_both_paths_give_the_same_vector_steps(address: str, monkeypatch: pytest
             env.close()
     for a, b in zip(*runs):
         np.testing.assert_array_equal(a, b)
+
+
+def test_the_typed_client_is_on_the_core_path_and_answers_alike(address: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    actions = np.random.default_rng(7).uniform(-1, 1, size=(60, 2))
+    runs = []
+    for core in (True, False):
+        with _make(ExplorerClient, monkeypatch, core, address, timeout=CALL_TIMEOUT) as client:
+            assert client._rpc.Step.raw.on_core is core and client._rpc.StepBatch.raw.on_core is core
+            eids = [client.create("D0", seed=9 + k)[0].episode_id for k in range(2)]
+            run: list[Any] = [client.reset(eids[0], seed=5), client.observe(eids[0])]
+            for a in actions:
+                step = client.step(eids[0], a)
+                run.append(step)
+                if step.done:
+                    client.reset(eids[0])
+            items = client.step_batch(eids, actions[:2])
+            run.extend((item.result, item.reset) for item in items)
+            snapshot = client.snapshot(eids[1])
+            restored = client.restore(snapshot)[0]
+            run.append(client.step(restored.episode_id, actions[0]))
+            runs.append([_without_ids(x) for x in run])
+    assert len(runs[0]) > 60
+    assert runs[0] == runs[1]
+
+
+def _without_ids(value: Any) -> Any:
+    """``value`` (results of the typed client) as nested tuples without ``episode_id``s (two
+    clients, two sets of episodes), so that runs compare with ``==``."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return tuple((f.name, _without_ids(getattr(value, f.name))) for f in dataclasses.fields(value) if f.name != "episode_id")
+    if isinstance(value, np.ndarray):
+        return tuple(value.tolist())
+    if isinstance(value, tuple):
+        return tuple(_without_ids(v) for v in value)
+    return value
 
 
 @pytest.mark.parametrize("path", ["stream", "core", "public"])

@@ -12,7 +12,8 @@ the rest. So:
   wrapped in the stream's message. About 75 µs of client CPU per ``Step``.
 - :class:`CoreUnary`: the six batch operations of one unary call issued in one
   ``segregated_call``, reading the reply and the status straight from the completed batch.
-  It is the stream's fallback.
+  It is the stream's fallback, and :class:`CoreStub` puts it under every unary method of
+  :class:`~explorer_client.ExplorerClient`.
 
 Both are grpcio's private API, so:
 
@@ -48,7 +49,7 @@ try:  # grpcio's private module: absent or different in other versions
 except ImportError:  # pragma: no cover - depends on the installed grpcio
     _HAVE_CORE = False
 
-__all__ = ["CoreUnary", "CoreRpcError", "core_calls_enabled", "CORE_CALLS_ENV"]
+__all__ = ["CoreUnary", "CoreStub", "CoreRpcError", "core_calls_enabled", "CORE_CALLS_ENV"]
 
 CORE_CALLS_ENV = "EXPLORER_CLIENT_CORE_CALLS"
 """Set to ``0`` to send every call through grpcio's public API."""
@@ -154,6 +155,35 @@ class CoreUnary:
         if message is None:
             raise CoreRpcError(grpc.StatusCode.INTERNAL, "the server answered OK without a message", None)
         return message
+
+
+class _TypedUnary:
+    """A :class:`CoreUnary` that takes and returns messages, like a generated stub's method."""
+
+    __slots__ = ("raw", "_parse")
+
+    def __init__(self, raw: CoreUnary, reply_class: Any) -> None:
+        self.raw = raw
+        self._parse = reply_class.FromString
+
+    def __call__(self, request: Any, timeout: float | None = None, metadata: Metadata | None = None) -> Any:
+        return self._parse(self.raw(request.SerializeToString(), timeout, metadata))
+
+
+class CoreStub:
+    """Every unary method of ``service`` (a protobuf ``ServiceDescriptor``) as an attribute
+    that is called like a generated stub's, ``(request, timeout=, metadata=) -> reply``, on
+    :class:`CoreUnary` (so on the core channel where it can be). Streaming methods are left
+    to the generated stub."""
+
+    def __init__(self, channel: grpc.Channel, service: Any) -> None:
+        from google.protobuf import message_factory
+
+        for method in service.methods:
+            if method.client_streaming or method.server_streaming:
+                continue
+            raw = CoreUnary(channel, f"/{service.full_name}/{method.name}")
+            setattr(self, method.name, _TypedUnary(raw, message_factory.GetMessageClass(method.output_type)))
 
 
 _WATCH_PERIOD = 0.05  # s: how often a lockstep stream's watchdog checks the deadline

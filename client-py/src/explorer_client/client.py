@@ -26,7 +26,7 @@ import numpy.typing as npt
 from grpc_health.v1 import health_pb2, health_pb2_grpc
 
 from . import convert
-from ._core_calls import CoreUnary, LockstepStream
+from ._core_calls import CoreStub, CoreUnary, LockstepStream
 from ._proto import explorer_pb2 as pb
 from ._proto import explorer_pb2_grpc as pb_grpc
 from .errors import (
@@ -181,7 +181,9 @@ class ExplorerClient:
             self._channel = grpc.insecure_channel(self.address, options=channel_options)
         self.tls = use_tls
         self._metadata: tuple[tuple[str, str], ...] = (("authorization", f"Bearer {token}"),) if token else ()
-        self._stub = pb_grpc.ExplorerStub(self._channel)
+        self._stub = pb_grpc.ExplorerStub(self._channel)  # for StreamSteps
+        # The unary methods, on grpcio's core channel where it can (~2x less client CPU).
+        self._rpc: Any = CoreStub(self._channel, pb.DESCRIPTOR.services_by_name["Explorer"])
         self._health = health_pb2_grpc.HealthStub(self._channel)
         self._owned: set[str] = set()
         self._owned_lock = threading.Lock()
@@ -259,7 +261,7 @@ class ExplorerClient:
     def server_info(self, *, refresh: bool = False, timeout: Timeout = DEFAULT) -> ServerInfo:
         """Versions, capabilities, levels, limits and specs (cached after the first call)."""
         if self._server_info is None or refresh:
-            reply = self._call("GetServerInfo", self._stub.GetServerInfo, pb.GetServerInfoRequest(), timeout)
+            reply = self._call("GetServerInfo", self._rpc.GetServerInfo, pb.GetServerInfoRequest(), timeout)
             self._server_info = convert.server_info(reply)
         return self._server_info
 
@@ -288,7 +290,7 @@ class ExplorerClient:
             The episode's description and its first observation.
         """
         req = _create_request(level, rule_set, seed, overrides, custom_timing, privileged_info)
-        reply = self._call("CreateEpisode", self._stub.CreateEpisode, req, timeout)
+        reply = self._call("CreateEpisode", self._rpc.CreateEpisode, req, timeout)
         self._own(reply.episode.episode_id)
         return convert.episode_description(reply.episode), convert.reset_result(reply.reset)
 
@@ -297,18 +299,18 @@ class ExplorerClient:
         req = pb.ResetRequest(episode_id=episode_id)
         if seed is not None:
             req.seed = int(seed) & 0xFFFF_FFFF_FFFF_FFFF
-        reply = self._call("Reset", self._stub.Reset, req, timeout)
+        reply = self._call("Reset", self._rpc.Reset, req, timeout)
         return convert.reset_result(reply.reset)
 
     def step(self, episode_id: str, action: ActionLike, *, timeout: Timeout = DEFAULT) -> StepResult:
         """One operating cycle with ``action`` = [azimuth, elevation] in [−1, 1]."""
         req = pb.StepRequest(episode_id=episode_id, action=_action_list(action))
-        reply = self._call("Step", self._stub.Step, req, timeout)
+        reply = self._call("Step", self._rpc.Step, req, timeout)
         return convert.step_result(reply.result)
 
     def observe(self, episode_id: str, *, timeout: Timeout = DEFAULT) -> ResetResult:
         """The latest observation and info, without stepping."""
-        reply = self._call("Observe", self._stub.Observe, pb.ObserveRequest(episode_id=episode_id), timeout)
+        reply = self._call("Observe", self._rpc.Observe, pb.ObserveRequest(episode_id=episode_id), timeout)
         return convert.observe_response(reply)
 
     def step_batch(
@@ -327,7 +329,7 @@ class ExplorerClient:
             auto_reset: what the server does with episodes that end; see :class:`AutoReset`
                 and the proto's ``AutoReset`` comment.
         """
-        reply = self._call("StepBatch", self._stub.StepBatch, self.step_batch_request(episode_ids, actions, auto_reset), timeout)
+        reply = self._call("StepBatch", self._rpc.StepBatch, self.step_batch_request(episode_ids, actions, auto_reset), timeout)
         return [convert.batch_item(item) for item in reply.results]
 
     @staticmethod
@@ -351,7 +353,7 @@ class ExplorerClient:
 
     def snapshot(self, episode_id: str, *, timeout: Timeout = DEFAULT) -> Snapshot:
         """The complete state of an episode, random generator included."""
-        reply = self._call("Snapshot", self._stub.Snapshot, pb.SnapshotRequest(episode_id=episode_id), timeout)
+        reply = self._call("Snapshot", self._rpc.Snapshot, pb.SnapshotRequest(episode_id=episode_id), timeout)
         return Snapshot(data=reply.snapshot, step=reply.step)
 
     def restore(self, snapshot: Snapshot | bytes, *, timeout: Timeout = DEFAULT) -> tuple[EpisodeDescription, ResetResult]:
@@ -360,27 +362,27 @@ class ExplorerClient:
         Returns its description and its current observation and info (those at the snapshot).
         """
         data = snapshot.data if isinstance(snapshot, Snapshot) else snapshot
-        reply = self._call("Restore", self._stub.Restore, pb.RestoreRequest(snapshot=data), timeout)
+        reply = self._call("Restore", self._rpc.Restore, pb.RestoreRequest(snapshot=data), timeout)
         self._own(reply.episode.episode_id)
         return convert.episode_description(reply.episode), convert.observe_response(reply.current)
 
     def get_state(self, episode_id: str, *, timeout: Timeout = DEFAULT) -> pb.GetStateResponse:
         """The full truth of a privileged episode's world, as the protocol's message."""
-        return self._call("GetState", self._stub.GetState, pb.GetStateRequest(episode_id=episode_id), timeout)
+        return self._call("GetState", self._rpc.GetState, pb.GetStateRequest(episode_id=episode_id), timeout)
 
     def close_episode(self, episode_id: str, *, timeout: Timeout = DEFAULT) -> None:
         """Forget an episode on the server; its id becomes NOT_FOUND."""
-        self._call("CloseEpisode", self._stub.CloseEpisode, pb.CloseEpisodeRequest(episode_id=episode_id), timeout)
+        self._call("CloseEpisode", self._rpc.CloseEpisode, pb.CloseEpisodeRequest(episode_id=episode_id), timeout)
         self._disown(episode_id)
 
     def list_episodes(self, *, timeout: Timeout = DEFAULT) -> list[EpisodeSummary]:
         """Every episode the server holds now (not only this client's)."""
-        reply = self._call("ListEpisodes", self._stub.ListEpisodes, pb.ListEpisodesRequest(), timeout)
+        reply = self._call("ListEpisodes", self._rpc.ListEpisodes, pb.ListEpisodesRequest(), timeout)
         return [convert.episode_summary(e) for e in reply.episodes]
 
     def render(self, episode_id: str, *, timeout: Timeout = DEFAULT) -> Frame:
         """The episode drawn now by the server (PNG), where it has the ``render`` capability."""
-        reply = self._call("Render", self._stub.Render, pb.RenderRequest(episode_id=episode_id), timeout)
+        reply = self._call("Render", self._rpc.Render, pb.RenderRequest(episode_id=episode_id), timeout)
         return Frame(png=reply.png, width=reply.width, height=reply.height, step=reply.step)
 
     def render_frame(self, episode_id: str, *, timeout: Timeout = DEFAULT) -> npt.NDArray[np.uint8]:

@@ -151,7 +151,7 @@ class ExplorerEnv(gym.Env[npt.NDArray[Any], npt.NDArray[Any]]):
             raise
         self._encoder = StepEncoder(self.episode_id)
         self._step_raw = self._client._lockstep("Step")
-        self._stub = self._client._stub
+        self._rpc = self._client._rpc
 
     @property
     def client(self) -> ExplorerClient:
@@ -175,7 +175,7 @@ class ExplorerEnv(gym.Env[npt.NDArray[Any], npt.NDArray[Any]]):
         req = pb.ResetRequest(episode_id=self.episode_id)
         if seed is not None:
             req.seed = int(seed) & 0xFFFF_FFFF_FFFF_FFFF
-        reply = self._client._call("Reset", self._stub.Reset, req, self._client.timeout)
+        reply = self._client._call("Reset", self._rpc.Reset, req, self._client.timeout)
         r = reply.reset
         return self._observation(r.observation), info_dict(self.episode_id, r.observation, r.info)
 
@@ -194,7 +194,7 @@ class ExplorerEnv(gym.Env[npt.NDArray[Any], npt.NDArray[Any]]):
         else:
             # Not two values: let the server refuse it in its own words (INVALID_ARGUMENT).
             req = pb.StepRequest(episode_id=self.episode_id, action=a.tolist())
-            reply = self._client._call("Step", self._stub.Step, req, self._client.timeout)
+            reply = self._client._call("Step", self._rpc.Step, req, self._client.timeout)
         r = reply.result
         assert self.episode_id is not None
         return (
