@@ -273,3 +273,18 @@ def test_column_replies_match_single_envs_through_autoresets(address: str, obser
             for env in singles:
                 env.close()
             envs.close()
+
+
+@pytest.mark.parametrize("privileged", [False, True])  # columns, and per-item replies
+def test_step_returns_arrays_the_caller_may_modify(address: str, privileged: bool) -> None:
+    envs = ExplorerVectorEnv(3, "D0", address=address, privileged_info=privileged, timeout=CALL_TIMEOUT)
+    try:
+        envs.reset(seed=2)
+        obs, rewards, terminated, truncated, infos = envs.step(np.zeros((3, 2), np.float32))
+        arrays = {"obs": obs, "rewards": rewards, "terminated": terminated, "truncated": truncated}
+        arrays.update({k: v for k, v in infos.items() if isinstance(v, np.ndarray)})
+        assert [k for k, v in arrays.items() if not v.flags.writeable] == []
+        rewards[0] = 123.0  # the env's own state is not behind it
+        assert envs.step(np.zeros((3, 2), np.float32))[1][0] != 123.0
+    finally:
+        envs.close()

@@ -10,8 +10,9 @@ import pytest
 
 from explorer_client import ExplorerClient, ExplorerEnv, ExplorerVectorEnv
 from explorer_client._proto import explorer_pb2 as pb
-from explorer_client._views import StepBatchResponseView, StepResponseView
+from explorer_client._views import StepBatchResponseView, StepResponseView, column_from_bytes
 from explorer_client._wire import _key, _len_delimited, _varint
+from explorer_client.observation import OUTCOME_LABELS
 from explorer_client.vector_env import _BatchDecoder
 
 from .conftest import CALL_TIMEOUT
@@ -101,3 +102,74 @@ def test_env_rich_view_matches_observe(address: str) -> None:
         obs, *_ = env.step(np.array([0.2, 0.1]))
         seen = env.client.observe(env.episode_id).observation
         np.testing.assert_array_equal(obs[:9], seen.vector)
+
+
+@pytest.mark.parametrize(
+    ("chunk", "dtype", "count", "expected"),
+    [
+        (struct.pack("<2d", 1.5, -0.0), "<f8", 2, [1.5, -0.0]),
+        (struct.pack("<2I", 7, 4_000_000_000), "<u4", 2, [7, 4_000_000_000]),
+        (struct.pack("<Q", 2**64 - 1), "<u8", 1, [2**64 - 1]),
+        (b"\x00\x01\x01", "?", 3, [False, True, True]),
+        (b"\x00\x03\x7f", "u1", 3, [0, 3, 127]),
+        (struct.pack("<2d", 1.0, 2.0), "<f8", 3, None),  # too short
+        (b"\x00\x01", "?", 3, None),
+        (b"\x00\x02", "?", 2, None),  # a true bool, but not the one byte servers write
+        (b"\x81\x01", "u1", 2, None),  # one two-byte varint (129), not two values
+    ],
+)
+def test_column_from_bytes(chunk: bytes, dtype: str, count: int, expected: list | None) -> None:
+    out = column_from_bytes(chunk, dtype, count)
+    if expected is None:
+        assert out is None
+    else:
+        assert out is not None and out.tolist() == expected and out.flags.writeable
+
+
+def _columns_reply(**overrides: bytes) -> bytes:
+    """A StepBatchResponse of two rows in columns, with the given fields' encodings replaced."""
+    cols = pb.BatchColumns(
+        rows=2, observations=[0.25 * k for k in range(18)], target_tracked=[False, True],
+        velocities=[0.1] * 6, zeta=[0.0, 0.5], rewards=[-1.0, 2.0], terminated=[False, True],
+        truncated=[True, False], outcomes=[pb.OUTCOME_TIMEOUT, pb.OUTCOME_LOCATED], steps=[3, 300],
+        detected=[True, False], detection_steps=[0, 9], collided=[False, False],
+        reward_terms=[0.0] * 6, seeds=[5, 2**63],
+    )
+    data = b""
+    for field in pb.BatchColumns.DESCRIPTOR.fields:  # in number order, each replaceable
+        one = pb.BatchColumns()
+        one.MergeFrom(cols)
+        for other in pb.BatchColumns.DESCRIPTOR.fields:
+            if other.name != field.name:
+                one.ClearField(other.name)
+        data += overrides.get(field.name, one.SerializeToString())
+    return _len_delimited(2, data)
+
+
+@pytest.mark.parametrize(
+    "override",
+    [
+        {},
+        {"terminated": _key(7, 0) + b"\x00" + _key(7, 0) + b"\x01"},  # unpacked bools
+        {"terminated": _key(7, 2) + b"\x02" + b"\x00\x02"},  # a bool written as varint 2
+        {"steps": _key(10, 2) + b"\x04" + struct.pack("<I", 3) + _key(10, 2) + b"\x04" + struct.pack("<I", 300)},  # two chunks
+    ],
+)
+def test_column_decoder_reads_every_encoding_like_the_generated_classes(override: dict[str, bytes]) -> None:
+    data = _columns_reply(**override)
+    reference = pb.StepBatchResponse.FromString(data).columns
+    assert list(reference.terminated) == [False, True] and list(reference.steps) == [3, 300]
+    dec = _BatchDecoder("rich", 0.3, np.dtype(np.float64), False, ["e1", "e2"], "paper", "discrete", "full")
+    # The views read the servers' own encoding; any other one falls back to the generated classes.
+    in_view = dec._read_columns(StepBatchResponseView.FromString(data).columns, slice(None), True)
+    assert (in_view is None) == bool(override)
+    obs, rewards, terminated, truncated, cols, reset_rows, *_rest, k = dec.decode_columns(data)
+    assert k == 2 and reset_rows == []
+    np.testing.assert_array_equal(obs[:, :9], np.reshape(reference.observations, (2, 9)))
+    np.testing.assert_array_equal(obs[:, 9], [0.0, 1.0])  # target_tracked
+    assert rewards.tolist() == [-1.0, 2.0] and terminated.tolist() == [False, True] and truncated.tolist() == [True, False]
+    assert cols["step"].tolist() == [3, 300] and cols["step"].dtype == np.int64
+    assert cols["outcome"].tolist() == ["timeout", OUTCOME_LABELS[pb.OUTCOME_LOCATED]] and cols["detection_steps"].tolist() == [0, 9]
+    assert cols["seed"].tolist() == [5, 2**63] and cols["detected"].tolist() == [True, False]
+    for array in (obs, rewards, terminated, truncated, *cols.values()):
+        assert array.flags.writeable

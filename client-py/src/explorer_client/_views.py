@@ -8,13 +8,16 @@ element (~0.8 µs per observation); read as ``bytes`` it goes to NumPy with one
 in which only that field is ``bytes`` (every other field, number and nesting is the
 protocol's own, so the views cannot go stale), in a private descriptor pool.
 
-The same holds for the packed ``double`` and ``bool`` columns of ``BatchColumns``, the reply of ``RESULT_DETAIL_COLUMNS``: in the views they are
-``bytes`` too, so a column of N rows reaches NumPy in one ``frombuffer``.
+The same holds for every column of ``BatchColumns``, the reply of ``RESULT_DETAIL_COLUMNS``,
+which the protocol keeps fixed-width (``double``, ``bool``, ``fixed32``, ``fixed64``, and the
+``Outcome`` enum, whose values are below 128): in the views they are ``bytes`` too, so a column
+of N rows reaches NumPy in one ``frombuffer``.
 
-A producer may legally split a packed field into several chunks or send it unpacked; the
-view then yields a length other than the expected one (72 bytes for a vector, 8 or 1 bytes
-a row for a column) and the readers here return ``None``, so callers fall back to the
-generated classes for that reply.
+A producer may legally split a packed field into several chunks or send it unpacked, and a
+bool or enum may be a longer varint than the one byte that servers write; the view then
+yields a length or bytes other than the expected ones (72 bytes for a vector; 8, 4 or 1 bytes
+a row for a column, a bool's byte 0 or 1, an enum's below 128) and the readers here return
+``None``, so callers fall back to the generated classes for that reply.
 """
 
 from __future__ import annotations
@@ -32,8 +35,7 @@ __all__ = [
     "StepBatchResponseView",
     "VECTOR_BYTES",
     "vectors_from_bytes",
-    "doubles_from_bytes",
-    "bools_from_bytes",
+    "column_from_bytes",
 ]
 
 _SOURCE_PACKAGE = pb.DESCRIPTOR.package  # "explorer.v1"
@@ -41,8 +43,10 @@ _VIEW_PACKAGE = "explorer_client.views.v1"
 VECTOR_BYTES = 9 * 8
 
 
-# Packed fields read as bytes, besides every double and bool column of BatchColumns.
+# Packed fields read as bytes, besides every column of BatchColumns.
 _AS_BYTES = {"Observation.vector"}
+_F = descriptor_pb2.FieldDescriptorProto
+_COLUMN_TYPES = (_F.TYPE_DOUBLE, _F.TYPE_BOOL, _F.TYPE_FIXED32, _F.TYPE_FIXED64, _F.TYPE_ENUM)
 
 
 def _build_pool() -> descriptor_pool.DescriptorPool:
@@ -66,12 +70,13 @@ def _build_pool() -> descriptor_pool.DescriptorPool:
         retarget(message)
         for field in message.field:
             name = f"{message.name}.{field.name}"
-            packed_column = message.name == "BatchColumns" and field.type in (F.TYPE_DOUBLE, F.TYPE_BOOL)
+            packed_column = message.name == "BatchColumns" and field.label == F.LABEL_REPEATED
             if name in _AS_BYTES or packed_column:
-                if field.type not in (F.TYPE_DOUBLE, F.TYPE_BOOL) or field.label != F.LABEL_REPEATED:
-                    raise RuntimeError(f"explorer.v1 {name} is no longer a repeated double or bool")
+                if field.type not in _COLUMN_TYPES or field.label != F.LABEL_REPEATED:
+                    raise RuntimeError(f"explorer.v1 {name} is no longer a repeated fixed-width field")
                 field.type = F.TYPE_BYTES
                 field.label = F.LABEL_OPTIONAL
+                field.ClearField("type_name")  # an enum's
                 field.ClearField("options")
                 changed.append(name)
     missing = _AS_BYTES - set(changed)
@@ -100,17 +105,21 @@ def vectors_from_bytes(chunks: list[bytes], dtype: np.dtype[Any]) -> npt.NDArray
     return np.frombuffer(b"".join(chunks), dtype="<f8").reshape(len(chunks), 9).astype(dtype)
 
 
-def doubles_from_bytes(chunk: bytes, count: int) -> npt.NDArray[np.float64] | None:
-    """``count`` packed little-endian doubles, or ``None`` if ``chunk`` is not exactly that."""
-    if len(chunk) != 8 * count:
-        return None
-    return np.frombuffer(chunk, dtype="<f8")
+_BOOL_BYTES = b"\x00\x01"
+_SMALL_VARINT_BYTES = bytes(range(128))
+_WIRE_DTYPES = {name: np.dtype(name) for name in ("<f8", "<u4", "<u8", "?", "u1")}
 
 
-def bools_from_bytes(chunk: bytes, count: int) -> npt.NDArray[np.bool_] | None:
-    """``count`` packed bools, or ``None`` if ``chunk`` is not ``count`` bytes. Each value is
-    a varint of at least one byte, so ``count`` bytes means one byte (0..127) each, and a bool
-    is true when its varint is non-zero."""
-    if len(chunk) != count:
+def column_from_bytes(chunk: bytes, dtype: str, count: int) -> npt.NDArray[Any] | None:
+    """A writable array of ``count`` values of a packed column of the wire type ``dtype``
+    (``"<f8"``, ``"<u4"``, ``"<u8"``; ``"?"`` for bools, ``"u1"`` for an enum), or ``None``
+    if ``chunk`` is not exactly that: a bool must be the one byte 0 or 1, an enum one byte
+    below 128 (a one-byte varint), as servers write them."""
+    wire = _WIRE_DTYPES[dtype]
+    if len(chunk) != wire.itemsize * count:
         return None
-    return np.frombuffer(chunk, dtype=np.uint8) != 0
+    if dtype == "?" and chunk.translate(None, _BOOL_BYTES):
+        return None
+    if dtype == "u1" and chunk.translate(None, _SMALL_VARINT_BYTES):
+        return None
+    return np.frombuffer(bytearray(chunk), dtype=wire)

@@ -46,7 +46,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ._proto import explorer_pb2 as pb
-from ._views import StepBatchResponseView, bools_from_bytes, doubles_from_bytes, vectors_from_bytes
+from ._views import StepBatchResponseView, column_from_bytes, vectors_from_bytes
 from ._wire import StepBatchEncoder
 from .client import ExplorerClient
 from .env import connect, render_modes_of
@@ -68,6 +68,29 @@ _SAMPLING_LABELS: dict[int, str] = {int(c): c.name.lower() for c in CollisionSam
 InfoLevel = Literal["full", "lean"]
 LEAN_KEYS: tuple[str, ...] = ("step", "outcome", "detection_steps")
 """The info keys of ``infos="lean"``: what WR and PMC bookkeeping needs (SPEC.md Sec. 10)."""
+
+
+_COLUMNS: dict[str, tuple[str, int]] = {
+    "observations": ("<f8", 9),
+    "target_tracked": ("?", 1),
+    "velocities": ("<f8", 3),
+    "zeta": ("<f8", 1),
+    "rewards": ("<f8", 1),
+    "terminated": ("?", 1),
+    "truncated": ("?", 1),
+    "outcomes": ("u1", 1),
+    "steps": ("<u4", 1),
+    "detected": ("?", 1),
+    "detection_steps": ("<u4", 1),
+    "collided": ("?", 1),
+    "reward_terms": ("<f8", 3),
+    "seeds": ("<u8", 1),
+}
+"""BatchColumns' columns: their wire dtype (see :func:`~explorer_client._views.column_from_bytes`)
+and values per row."""
+_BASE_COLUMNS = ("observations", "rewards", "terminated", "truncated", "steps", "outcomes", "detection_steps")
+_RICH_COLUMNS = ("target_tracked", "velocities", "zeta")
+_FULL_COLUMNS = ("detected", "collided", "target_tracked", "reward_terms", "seeds")
 
 
 class _BatchDecoder:
@@ -101,6 +124,9 @@ class _BatchDecoder:
         # object array costs ~5 µs, a copy ~0.4 µs).
         self._labels: dict[int, tuple[npt.NDArray[Any], npt.NDArray[Any]]] = {}
         self._outcomes = np.array([OUTCOME_LABELS[k] for k in range(max(OUTCOME_LABELS) + 1)], dtype=object)
+        # The BatchColumns columns this decoder reads, each once.
+        names = _BASE_COLUMNS + (_RICH_COLUMNS if self.rich else ()) + (() if self.lean else _FULL_COLUMNS)
+        self._column_names = tuple(dict.fromkeys(names))
 
     def _read(self, o: Any, info: Any, acc: "_Acc") -> None:
         acc.vecs.append(o.vector)
@@ -208,53 +234,36 @@ class _BatchDecoder:
         self, c: Any, rows: npt.NDArray[np.intp] | slice, view: bool
     ) -> tuple[npt.NDArray[Any], dict[str, npt.NDArray[Any]], npt.NDArray[np.float64], npt.NDArray[np.bool_], npt.NDArray[np.bool_]] | None:
         """Observations, info columns, rewards, terminated and truncated of a ``BatchColumns``
-        (a view, whose double and bool columns are bytes, or a generated message); ``None``
-        when a column has the wrong length."""
+        (a view, whose columns are bytes, or a generated message); ``None`` when a column has
+        the wrong length or encoding."""
         k = int(c.rows)
-
-        def doubles(name: str, width: int = 1) -> npt.NDArray[np.float64] | None:
+        col: dict[str, npt.NDArray[Any]] = {}
+        for name in self._column_names:
+            dtype, width = _COLUMNS[name]
             raw = getattr(c, name)
             if view:
-                out = doubles_from_bytes(raw, k * width)
+                out = column_from_bytes(raw, dtype, k * width)
             else:
-                out = np.array(raw, dtype=np.float64) if len(raw) == k * width else None
-            return None if out is None else out.reshape(k, width) if width > 1 else out
-
-        def bools(name: str) -> npt.NDArray[np.bool_] | None:
-            raw = getattr(c, name)
-            if view:
-                return bools_from_bytes(raw, k)
-            return np.array(raw, dtype=np.bool_) if len(raw) == k else None
-
-        def ints(name: str, dtype: Any = np.int64) -> npt.NDArray[Any] | None:
-            raw = getattr(c, name)
-            return np.fromiter(raw, dtype=dtype, count=k) if len(raw) == k else None
-
-        vectors, rewards, terminated, truncated = doubles("observations", 9), doubles("rewards"), bools("terminated"), bools("truncated")
-        step, outcome, detection_steps = ints("steps"), ints("outcomes"), ints("detection_steps")
-        tracked = bools("target_tracked")
-        needed = [vectors, rewards, terminated, truncated, step, outcome, detection_steps, tracked]
+                out = np.array(raw, dtype=dtype) if len(raw) == k * width else None
+            if out is None:
+                return None
+            col[name] = out.reshape(k, width) if width > 1 else out
         extra = None
         if self.rich:
-            velocity, zeta = doubles("velocities", 3), doubles("zeta")
-            if velocity is None or zeta is None or tracked is None:
-                return None
-            extra = np.column_stack([tracked.astype(np.float64), velocity / self.v_max, zeta])
+            tracked = col["target_tracked"]
+            extra = np.column_stack([tracked.astype(np.float64), col["velocities"] / self.v_max, col["zeta"]])
         full: dict[str, Any] = {}
         if not self.lean:
             full = {
-                "detected": bools("detected"),
-                "collided": bools("collided"),
-                "tracked": tracked,
-                "terms": doubles("reward_terms", 3),
-                "seeds": ints("seeds", np.uint64),
+                "detected": col["detected"],
+                "collided": col["collided"],
+                "tracked": col["target_tracked"],
+                "terms": col["reward_terms"],
+                "seeds": col["seeds"],
             }
-        if any(a is None for a in needed) or any(a is None for a in full.values()):
-            return None
-        assert vectors is not None and rewards is not None and terminated is not None and truncated is not None
-        assert step is not None and outcome is not None and detection_steps is not None
-        obs, cols = self._assemble(rows, vectors.astype(self.dtype), extra, step, outcome, detection_steps, **full)
-        return obs, cols, rewards, terminated, truncated
+        step, detection_steps = col["steps"].astype(np.int64), col["detection_steps"].astype(np.int64)
+        obs, cols = self._assemble(rows, col["observations"].astype(self.dtype), extra, step, col["outcomes"], detection_steps, **full)
+        return obs, cols, col["rewards"], col["terminated"], col["truncated"]
 
     def decode_columns(self, data: bytes) -> tuple[
         npt.NDArray[Any], npt.NDArray[np.float64], npt.NDArray[np.bool_], npt.NDArray[np.bool_],
