@@ -19,7 +19,9 @@ Each measurement runs in two layouts (``--layout``): ``shared``, client and serv
 every CPU, and ``colocated``, this process (gRPC's threads included) and the local server all
 on one CPU (``--cpu``), which saves each lockstep step two cross-CPU wake-ups. On a VM with few
 vCPUs these are slow, and the colocated layout is much faster; see
-:mod:`explorer_client.affinity`.
+:mod:`explorer_client.affinity`. ``GRPC_EXPERIMENTS=-event_engine_client`` in the environment
+(grpcio's own switch, shown in the header) makes the client do its socket I/O on the calling
+thread, which saves one more thread hop per call; see the client README.
 """
 
 from __future__ import annotations
@@ -198,6 +200,7 @@ def main(argv: list[str] | None = None) -> int:
         "server": "(external)" if args.address else str(find_server_binary()),
         "level": args.level,
         "seconds": args.seconds,
+        "GRPC_EXPERIMENTS": os.environ.get("GRPC_EXPERIMENTS", ""),
     }
     if args.json:
         print(json.dumps({**meta, "layouts": results}))

@@ -249,3 +249,47 @@ def test_an_unclosed_stream_does_not_outlive_its_env(address: str) -> None:
         watchdog.join(timeout=2.0)
         assert not watchdog.is_alive()
         assert all(t is not watchdog for t in threading.enumerate())
+
+
+_TRAJECTORY = """
+import hashlib, sys
+import numpy as np
+from explorer_client import ExplorerEnv, ExplorerVectorEnv
+digest = hashlib.sha256()
+actions = np.random.default_rng(8).uniform(-1, 1, size=(120, 3, 2)).astype(np.float32)
+with ExplorerEnv("D0", address=sys.argv[1], timeout=20.0) as env:
+    obs, _ = env.reset(seed=13)
+    digest.update(obs.tobytes())
+    for a in actions[:, 0]:
+        obs, reward, terminated, truncated, info = env.step(a)
+        digest.update(obs.tobytes() + repr((reward, terminated, truncated, info["step"])).encode())
+        if terminated or truncated:
+            env.reset()
+envs = ExplorerVectorEnv(3, "D0", address=sys.argv[1], timeout=20.0)
+try:
+    obs, _ = envs.reset(seed=13)
+    for a in actions:
+        obs, rewards, terminated, truncated, infos = envs.step(a)
+        digest.update(obs.tobytes() + rewards.tobytes() + terminated.tobytes() + infos["step"].tobytes())
+finally:
+    envs.close()
+print(digest.hexdigest())
+"""
+
+
+def test_the_envs_work_alike_with_grpcs_legacy_client_io(address: str) -> None:
+    # GRPC_EXPERIMENTS=-event_engine_client (a grpcio knob, read at its start: hence the
+    # child processes) is what the README suggests for speed; the envs must not change.
+    import os
+    import subprocess
+    import sys
+
+    digests = []
+    for experiments in (None, "-event_engine_client"):
+        env = {k: v for k, v in os.environ.items() if k != "GRPC_EXPERIMENTS"}
+        if experiments:
+            env["GRPC_EXPERIMENTS"] = experiments
+        out = subprocess.run([sys.executable, "-c", _TRAJECTORY, address], env=env, capture_output=True, text=True, timeout=120)
+        assert out.returncode == 0, out.stderr
+        digests.append(out.stdout.strip())
+    assert len(digests[0]) == 64 and digests[0] == digests[1]
