@@ -288,3 +288,29 @@ def test_step_returns_arrays_the_caller_may_modify(address: str, privileged: boo
         assert envs.step(np.zeros((3, 2), np.float32))[1][0] != 123.0
     finally:
         envs.close()
+
+
+def test_a_server_with_only_the_first_column_layout_gets_per_item_requests(address: str) -> None:
+    # "batch_columns" (varint steps and seeds, fields since reserved) is not read any more: the
+    # env asks such a server for per-item replies, and the steps are the same.
+    import dataclasses
+
+    acts = np.random.default_rng(12).uniform(-1, 1, size=(8, 2, 2))
+    runs = []
+    for capability in ("batch_columns_v2", "batch_columns"):
+        with ExplorerClient(address, timeout=CALL_TIMEOUT) as client:
+            info = client.server_info()
+            assert "batch_columns_v2" in info.capabilities and "batch_columns" not in info.capabilities
+            client._server_info = dataclasses.replace(info, capabilities=info.capabilities - {"batch_columns_v2"} | {capability})
+            envs = ExplorerVectorEnv(2, "D0", client=client)
+            try:
+                assert envs._use_columns is (capability == "batch_columns_v2")
+                steps = [envs.reset(seed=3)[0]]
+                for a in acts:
+                    obs, rew, term, trunc, infos = envs.step(a)
+                    steps.extend([obs, rew, term, trunc, infos["step"], infos["seed"], infos["detection_steps"]])
+                runs.append(steps)
+            finally:
+                envs.close()
+    for a, b in zip(*runs):
+        np.testing.assert_array_equal(a, b)

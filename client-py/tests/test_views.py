@@ -146,13 +146,17 @@ def _columns_reply(**overrides: bytes) -> bytes:
     return _len_delimited(2, data)
 
 
+_TERMINATED = pb.BatchColumns.DESCRIPTOR.fields_by_name["terminated"].number
+_STEPS = pb.BatchColumns.DESCRIPTOR.fields_by_name["steps"].number
+
+
 @pytest.mark.parametrize(
     "override",
     [
         {},
-        {"terminated": _key(7, 0) + b"\x00" + _key(7, 0) + b"\x01"},  # unpacked bools
-        {"terminated": _key(7, 2) + b"\x02" + b"\x00\x02"},  # a bool written as varint 2
-        {"steps": _key(10, 2) + b"\x04" + struct.pack("<I", 3) + _key(10, 2) + b"\x04" + struct.pack("<I", 300)},  # two chunks
+        {"terminated": _key(_TERMINATED, 0) + b"\x00" + _key(_TERMINATED, 0) + b"\x01"},  # unpacked bools
+        {"terminated": _key(_TERMINATED, 2) + b"\x02" + b"\x00\x02"},  # a bool written as varint 2
+        {"steps": b"".join(_key(_STEPS, 2) + b"\x04" + struct.pack("<I", v) for v in (3, 300))},  # two chunks
     ],
 )
 def test_column_decoder_reads_every_encoding_like_the_generated_classes(override: dict[str, bytes]) -> None:

@@ -30,7 +30,7 @@ server, in the mode of the same name, so no extra round trip is needed:
 array over sub-envs, with a boolean mask under ``"_" + key``.
 
 Replies come in columns (``RESULT_DETAIL_COLUMNS``: one packed array per field, read with one
-``frombuffer`` each) from servers that offer the ``batch_columns`` capability, except with
+``frombuffer`` each) from servers that offer the ``batch_columns_v2`` capability, except with
 ``privileged_info=True``, whose truth only the per-item replies carry; the values are the same
 either way.
 """
@@ -492,7 +492,7 @@ class ExplorerVectorEnv(VectorEnv[npt.NDArray[np.floating[Any]], npt.NDArray[np.
         )
         # Columns unless the infos need the truth (which columns do not carry) or the server
         # predates them.
-        self._use_columns = not privileged_info and "batch_columns" in capabilities
+        self._use_columns = not privileged_info and "batch_columns_v2" in capabilities
         detail = pb.RESULT_DETAIL_COLUMNS if self._use_columns else pb.RESULT_DETAIL_FULL
         self._encoder = StepBatchEncoder(
             self.episode_ids, int(self._server_mode), detail, packed="batch_packed" in capabilities

@@ -187,7 +187,7 @@ impl Shared {
     fn server_info(&self) -> pb::GetServerInfoResponse {
         let mut capabilities = vec![
             "step_batch",
-            "batch_columns",
+            "batch_columns_v2",
             "batch_packed",
             "stream_steps",
             "auto_reset_same_step",
