@@ -89,7 +89,6 @@ def main() -> None:
     with ExitStack() as stack:
         address = server_address(stack, args.address)
         env = stack.enter_context(gym.make(f"Explorer-{args.level}-v1", address=address))
-        eval_env = stack.enter_context(gym.make(f"Explorer-{args.level}-v1", address=address))
         n_actions = env.action_space.shape[0]
         model = TD3(
             "MlpPolicy",
@@ -107,6 +106,9 @@ def main() -> None:
         model.learn(total_timesteps=args.timesteps, callback=_Progress(every=max(args.timesteps // 10, 1)))
         trained = time.perf_counter() - start
         print(f"TD3 trained {args.timesteps} steps on {args.level} in {trained:.0f} s")
+        # Made now, not before training: an episode left idle longer than the server's
+        # --idle-timeout (600 s by default) is evicted (a later reset would replace it, warning).
+        eval_env = stack.enter_context(gym.make(f"Explorer-{args.level}-v1", address=address))
         metrics = evaluate(model, eval_env, args.eval_episodes, seed=10_000 + args.seed)
         print(f"TD3 ({args.timesteps} steps), {args.level}, deterministic evaluation: {metrics.line()}")
         print(f"WR={metrics.wr:.2f}% PMC={metrics.pmc:.2f}%")

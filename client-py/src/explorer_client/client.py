@@ -131,6 +131,13 @@ def _create_request(
     return req
 
 
+def _reset_request(episode_id: str, seed: int | None) -> pb.ResetRequest:
+    req = pb.ResetRequest(episode_id=episode_id)
+    if seed is not None:
+        req.seed = int(seed) & 0xFFFF_FFFF_FFFF_FFFF
+    return req
+
+
 class ExplorerClient:
     """A connection to an ``explorer-server``.
 
@@ -296,10 +303,7 @@ class ExplorerClient:
 
     def reset(self, episode_id: str, seed: int | None = None, *, timeout: Timeout = DEFAULT) -> ResetResult:
         """Start the episode anew; with a seed the generator is reseeded, without one it goes on."""
-        req = pb.ResetRequest(episode_id=episode_id)
-        if seed is not None:
-            req.seed = int(seed) & 0xFFFF_FFFF_FFFF_FFFF
-        reply = self._call("Reset", self._rpc.Reset, req, timeout)
+        reply = self._call("Reset", self._rpc.Reset, _reset_request(episode_id, seed), timeout)
         return convert.reset_result(reply.reset)
 
     def step(self, episode_id: str, action: ActionLike, *, timeout: Timeout = DEFAULT) -> StepResult:
@@ -469,10 +473,7 @@ class StepStream:
         return self._send("step", step=pb.StepRequest(episode_id=episode_id, action=_action_list(action)))
 
     def send_reset(self, episode_id: str, seed: int | None = None) -> int:
-        req = pb.ResetRequest(episode_id=episode_id)
-        if seed is not None:
-            req.seed = int(seed) & 0xFFFF_FFFF_FFFF_FFFF
-        return self._send("reset", reset=req)
+        return self._send("reset", reset=_reset_request(episode_id, seed))
 
     def send_observe(self, episode_id: str) -> int:
         return self._send("observe", observe=pb.ObserveRequest(episode_id=episode_id))

@@ -21,7 +21,8 @@ is empty and ``render_mode="rgb_array"`` is refused. ``render()`` returns the se
 
 from __future__ import annotations
 
-from typing import Any, Mapping, SupportsFloat
+import warnings
+from typing import Any, Mapping, Sequence, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
@@ -31,8 +32,8 @@ from gymnasium import spaces
 from ._proto import explorer_pb2 as pb
 from ._views import VECTOR_BYTES, StepResponseView
 from ._wire import StepEncoder
-from .client import ExplorerClient
-from .errors import ExplorerError
+from .client import ExplorerClient, _create_request, _reset_request
+from .errors import EpisodeNotFound, ExplorerError
 from .local_server import LocalServer
 from .observation import ObservationMode, info_dict, observation_array, observation_space
 from .types import Level, RuleSet
@@ -47,6 +48,17 @@ def render_modes_of(client: ExplorerClient) -> list[str]:
     """``["rgb_array"]`` when the server can render and this client's stubs can ask it to."""
     can_ask = "Render" in pb.DESCRIPTOR.services_by_name["Explorer"].methods_by_name
     return ["rgb_array"] if can_ask and RENDER_CAPABILITY in client.server_info().capabilities else []
+
+
+def warn_recreated(old: Sequence[str | None], new: Sequence[str]) -> None:
+    """A ``RuntimeWarning`` that ``reset`` replaced episodes the server no longer had."""
+    pairs = ", ".join(f"{o} -> {n}" for o, n in zip(old, new))
+    warnings.warn(
+        f"reset: the server no longer had {len(new)} episode(s) of this env (evicted after its "
+        f"--idle-timeout, or the server restarted); created new ones with the same arguments: {pairs}",
+        RuntimeWarning,
+        stacklevel=3,
+    )
 
 
 def connect(
@@ -129,14 +141,14 @@ class ExplorerEnv(gym.Env[npt.NDArray[Any], npt.NDArray[Any]]):
             self.render_mode = render_mode
             self._mode: ObservationMode = observation
             self._dtype = np.dtype(dtype)
-            description, first = self._client.create(
-                None if custom_timing is not None else level,
-                rule_set=rule_set,
-                seed=seed,
-                overrides=overrides,
-                custom_timing=custom_timing,
-                privileged_info=privileged_info,
-            )
+            self._create_args: dict[str, Any] = {
+                "level": None if custom_timing is not None else level,
+                "rule_set": rule_set,
+                "overrides": overrides,
+                "custom_timing": custom_timing,
+                "privileged_info": privileged_info,
+            }
+            description, first = self._client.create(seed=seed, **self._create_args)
             self.episode_id = description.episode_id
             self.description = description
             self.metadata["render_fps"] = 1.0 / float(description.parameters["tau"])
@@ -172,12 +184,27 @@ class ExplorerEnv(gym.Env[npt.NDArray[Any], npt.NDArray[Any]]):
         if options:
             raise ValueError(f"ExplorerEnv.reset has no options; got {sorted(options)}")
         assert self.episode_id is not None
-        req = pb.ResetRequest(episode_id=self.episode_id)
-        if seed is not None:
-            req.seed = int(seed) & 0xFFFF_FFFF_FFFF_FFFF
-        reply = self._client._call("Reset", self._rpc.Reset, req, self._client.timeout)
-        r = reply.reset
+        req = _reset_request(self.episode_id, seed)
+        try:
+            r = self._client._call("Reset", self._rpc.Reset, req, self._client.timeout).reset
+        except EpisodeNotFound:
+            r = self._recreate(seed)
         return self._observation(r.observation), info_dict(self.episode_id, r.observation, r.info)
+
+    def _recreate(self, seed: int | None) -> Any:
+        """A new episode with this env's creation arguments, in place of one the server no
+        longer has (evicted after ``--idle-timeout``, or a restarted server); its first
+        observation and info as a reset reply's ``reset`` message."""
+        old = self.episode_id
+        req = _create_request(seed=seed, **self._create_args)
+        reply = self._client._call("CreateEpisode", self._rpc.CreateEpisode, req, self._client.timeout)
+        self.episode_id = reply.episode.episode_id
+        self._client._own(self.episode_id)
+        if old is not None:
+            self._client._disown(old)
+        self._encoder = StepEncoder(self.episode_id)
+        warn_recreated([old], [self.episode_id])
+        return reply.reset
 
     def step(
         self, action: npt.ArrayLike

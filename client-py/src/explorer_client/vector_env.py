@@ -48,9 +48,9 @@ from gymnasium.vector.utils import batch_space
 from ._proto import explorer_pb2 as pb
 from ._views import StepBatchResponseView, column_from_bytes, vectors_from_bytes
 from ._wire import StepBatchEncoder
-from .client import ExplorerClient
-from .env import connect, render_modes_of
-from .errors import ExplorerError
+from .client import ExplorerClient, _create_request, _reset_request
+from .env import connect, render_modes_of, warn_recreated
+from .errors import EpisodeNotFound, ExplorerError
 from .local_server import LocalServer
 from .observation import OUTCOME_LABELS, ObservationMode, observation_space
 from .types import AutoReset, CollisionSampling, Level, RuleSet
@@ -461,14 +461,15 @@ class ExplorerVectorEnv(VectorEnv[npt.NDArray[np.floating[Any]], npt.NDArray[np.
             if limits.max_batch and num_envs > limits.max_batch:
                 raise ValueError(f"num_envs={num_envs} exceeds the server's max_batch={limits.max_batch}")
             description = None
+            self._create_args: dict[str, Any] = {
+                "level": None if custom_timing is not None else level,
+                "rule_set": rule_set,
+                "overrides": overrides,
+                "custom_timing": custom_timing,
+                "privileged_info": privileged_info,
+            }
             for _ in range(num_envs):
-                description, _first = self._client.create(
-                    None if custom_timing is not None else level,
-                    rule_set=rule_set,
-                    overrides=overrides,
-                    custom_timing=custom_timing,
-                    privileged_info=privileged_info,
-                )
+                description, _first = self._client.create(**self._create_args)
                 self.episode_ids.append(description.episode_id)
             assert description is not None
             self.description = description
@@ -485,24 +486,60 @@ class ExplorerVectorEnv(VectorEnv[npt.NDArray[np.floating[Any]], npt.NDArray[np.
         except BaseException:
             self.close()
             raise
-        self._decoder = _BatchDecoder(
-            observation, self._v_max, self._dtype, privileged_info, self.episode_ids,
+        self._codec_args = (
+            observation, self._v_max, self._dtype, privileged_info,
             description.rule_set.name.lower(), _SAMPLING_LABELS[int(description.parameters["collision_sampling"])],
             infos,
         )
         # Columns unless the infos need the truth (which columns do not carry) or the server
         # predates them.
         self._use_columns = not privileged_info and "batch_columns_v2" in capabilities
-        detail = pb.RESULT_DETAIL_COLUMNS if self._use_columns else pb.RESULT_DETAIL_FULL
-        self._encoder = StepBatchEncoder(
-            self.episode_ids, int(self._server_mode), detail, packed="batch_packed" in capabilities
-        )
+        self._packed = "batch_packed" in capabilities
+        self._make_codec()
         self._step_batch_raw = self._client._lockstep("StepBatch")
         self._obs = np.zeros((num_envs, *self.single_observation_space.shape), dtype=self._dtype)
+
+    def _make_codec(self) -> None:
+        """The request encoder and reply decoder for the current episode ids."""
+        observation, v_max, dtype, privileged, rule_set, sampling, infos = self._codec_args
+        self._decoder = _BatchDecoder(observation, v_max, dtype, privileged, self.episode_ids, rule_set, sampling, infos)
+        detail = pb.RESULT_DETAIL_COLUMNS if self._use_columns else pb.RESULT_DETAIL_FULL
+        self._encoder = StepBatchEncoder(self.episode_ids, int(self._server_mode), detail, packed=self._packed)
 
     @property
     def client(self) -> ExplorerClient:
         return self._client
+
+    def _reset_replies(self, indices: list[int], seeds: list[int | None]) -> list[Any]:
+        """The Reset replies of the sub-envs ``indices``, pipelined over one stream. Sub-envs
+        whose episode the server no longer has (evicted after its ``--idle-timeout``, or a
+        restarted server) get a new episode with the same arguments, with a warning."""
+        try:
+            with self._client.stream(timeout=self._client.timeout) as stream:
+                for i in indices:
+                    stream.send_reset(self.episode_ids[i], seeds[i])
+                return [stream.recv_message().reset.reset for _ in indices]
+        except EpisodeNotFound:
+            pass
+        replies, old, new = [], [], []
+        for i in indices:
+            try:
+                replies.append(self._client._call(
+                    "Reset", self._client._rpc.Reset, _reset_request(self.episode_ids[i], seeds[i]), self._client.timeout
+                ).reset)
+            except EpisodeNotFound:
+                req = _create_request(seed=seeds[i], **self._create_args)
+                reply = self._client._call("CreateEpisode", self._client._rpc.CreateEpisode, req, self._client.timeout)
+                old.append(self.episode_ids[i])
+                new.append(reply.episode.episode_id)
+                self._client._own(new[-1])
+                self._client._disown(old[-1])
+                self.episode_ids[i] = new[-1]
+                replies.append(reply.reset)
+        if new:
+            self._make_codec()
+            warn_recreated(old, new)
+        return replies
 
     def reset(
         self,
@@ -537,10 +574,7 @@ class ExplorerVectorEnv(VectorEnv[npt.NDArray[np.floating[Any]], npt.NDArray[np.
                 raise ValueError(f"options['reset_mask'] must be a bool array of shape ({n},)")
         indices = [i for i in range(n) if mask[i]]
         # Pipelined over one stream: N resets cost about one round trip.
-        with self._client.stream(timeout=self._client.timeout) as stream:
-            for i in indices:
-                stream.send_reset(self.episode_ids[i], seeds[i])
-            replies = [stream.recv_message().reset.reset for _ in indices]
+        replies = self._reset_replies(indices, seeds)
         obs, cols = self._decoder.decode_pairs(indices, [(r.observation, r.info) for r in replies])
         self._obs[indices] = obs
         infos = _masked(_scatter(cols, indices, n), mask) if len(indices) < n else _masked(cols, mask)
