@@ -67,3 +67,19 @@ def test_an_evicted_vector_env_is_replaced_by_reset(evicting: LocalServer) -> No
         assert envs.client.owned_episodes == set(envs.episode_ids)
     finally:
         envs.close()
+
+
+def test_only_the_gone_sub_envs_are_replaced(address: str) -> None:
+    # A closed episode is gone just like an evicted one; the others keep theirs, reset once.
+    envs = ExplorerVectorEnv(3, "D0", address=address, timeout=CALL_TIMEOUT)
+    try:
+        first, _ = envs.reset(seed=9)
+        kept = [envs.episode_ids[0], envs.episode_ids[2]]
+        envs.client.close_episode(envs.episode_ids[1])
+        with pytest.warns(RuntimeWarning, match="no longer had 1 episode"):
+            obs, infos = envs.reset(seed=9)
+        assert [envs.episode_ids[0], envs.episode_ids[2]] == kept and envs.episode_ids[1] not in kept
+        assert obs.tobytes() == first.tobytes()
+        assert envs.step(np.zeros((3, 2), np.float32))[0].shape == (3, 9)
+    finally:
+        envs.close()

@@ -6,7 +6,7 @@ use std::net::SocketAddr;
 use std::time::Duration;
 
 pub use explorer_proto::v1 as pb;
-use explorer_server::service::{self, ServeError, ServerConfig};
+use explorer_server::service::{self, Limits, ServeError, ServerConfig};
 use pb::explorer_client::ExplorerClient;
 use tokio::net::TcpListener;
 use tokio::sync::oneshot;
@@ -149,6 +149,33 @@ pub fn self_signed() -> (String, String) {
     let rcgen::CertifiedKey { cert, signing_key } =
         rcgen::generate_simple_self_signed(vec!["localhost".to_owned()]).expect("certificate");
     (cert.pem(), signing_key.serialize_pem())
+}
+
+/// A server configuration with these caps and no idle eviction.
+pub fn capped(max_episodes: usize, max_batch: usize, max_message_bytes: usize) -> ServerConfig {
+    ServerConfig {
+        limits: Limits {
+            max_episodes,
+            max_batch,
+            idle_timeout: None,
+            max_message_bytes,
+        },
+        ..ServerConfig::default()
+    }
+}
+
+/// The episode's latest observation and info (Observe, which must succeed).
+pub async fn observe(
+    client: &mut ExplorerClient<Channel>,
+    episode_id: &str,
+) -> pb::ObserveResponse {
+    client
+        .observe(pb::ObserveRequest {
+            episode_id: episode_id.to_owned(),
+        })
+        .await
+        .expect("observe")
+        .into_inner()
 }
 
 /// A CreateEpisode request with a seed and a custom step limit at level D0's τ.

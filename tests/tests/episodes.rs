@@ -250,13 +250,7 @@ async fn wire_trajectories_equal_the_model_bit_for_bit() {
     assert_eq!(local.outcome(), None::<Outcome>);
 
     // Observe draws no noise: it returns the latest observation again.
-    let o = c
-        .observe(pb::ObserveRequest {
-            episode_id: a.clone(),
-        })
-        .await
-        .unwrap()
-        .into_inner();
+    let o = observe(&mut c, &a).await;
     assert_eq!(
         bits(&o.observation.unwrap().vector),
         bits(&local.observation().to_vector())

@@ -1,7 +1,6 @@
 //! The error model: every status code the service returns, each naming the field and the
 //! allowed range; a failed call changes nothing; no input wedges the server.
 
-use explorer_server::service::{Limits, ServerConfig};
 use explorer_tests::*;
 use tonic::Code;
 
@@ -302,14 +301,11 @@ async fn batches_are_all_or_nothing() {
         "AUTO_RESET_NEXT_STEP",
     );
     for id in [&a, &b] {
-        let o = c
-            .observe(pb::ObserveRequest {
-                episode_id: id.clone(),
-            })
-            .await
-            .unwrap()
-            .into_inner();
-        assert_eq!(steps_of(o), 0, "a refused batch steps nothing");
+        assert_eq!(
+            steps_of(observe(&mut c, id).await),
+            0,
+            "a refused batch steps nothing"
+        );
     }
 
     // End `a` (step limit 2), then a batch that holds it fails without stepping `b`.
@@ -329,14 +325,7 @@ async fn batches_are_all_or_nothing() {
         None,
         "`items[1]`: the episode has ended",
     );
-    let o = c
-        .observe(pb::ObserveRequest {
-            episode_id: b.clone(),
-        })
-        .await
-        .unwrap()
-        .into_inner();
-    assert_eq!(steps_of(o), 0);
+    assert_eq!(steps_of(observe(&mut c, &b).await), 0);
     // An empty batch is a valid no-op.
     let r = c.step_batch(batch(vec![])).await.unwrap().into_inner();
     assert!(r.results.is_empty());
@@ -345,16 +334,7 @@ async fn batches_are_all_or_nothing() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn caps_are_resource_exhausted() {
-    let server = TestServer::start(ServerConfig {
-        limits: Limits {
-            max_episodes: 3,
-            max_batch: 2,
-            idle_timeout: None,
-            max_message_bytes: 1 << 16,
-        },
-        ..ServerConfig::default()
-    })
-    .await;
+    let server = TestServer::start(capped(3, 2, 1 << 16)).await;
     let mut c = server.client().await;
     let mut ids = Vec::new();
     for seed in 0..3 {

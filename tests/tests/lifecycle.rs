@@ -124,11 +124,7 @@ async fn a_fork_from_a_snapshot_continues_bit_identically() {
         );
         assert_eq!(r.reward.to_bits(), original[k].reward.to_bits());
     }
-    let o = c
-        .observe(pb::ObserveRequest { episode_id: id })
-        .await
-        .unwrap()
-        .into_inner();
+    let o = observe(&mut c, &id).await;
     assert_eq!(o.info.unwrap().step, 80);
     // The bytes are the model's own: an in-process restore agrees.
     let mut local = Episode::restore(&snap.snapshot).unwrap();

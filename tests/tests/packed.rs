@@ -1,7 +1,6 @@
 //! StepBatch's packed request form (`episode_ids` and `actions`): the same steps, replies and
 //! errors as the per-item form, with fields named in its own terms.
 
-use explorer_server::service::{Limits, ServerConfig};
 use explorer_tests::*;
 use tonic::Code;
 
@@ -74,16 +73,7 @@ async fn the_packed_form_steps_and_answers_like_items_in_every_mode() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn packed_errors_name_the_packed_fields() {
-    let server = TestServer::start(ServerConfig {
-        limits: Limits {
-            max_episodes: 16,
-            max_batch: 3,
-            idle_timeout: None,
-            max_message_bytes: 1 << 20,
-        },
-        ..ServerConfig::default()
-    })
-    .await;
+    let server = TestServer::start(capped(16, 3, 1 << 20)).await;
     let mut c = server.client().await;
     let (x, _) = create_episode(&mut c, create(1, 10)).await;
     let (y, _) = create_episode(&mut c, create(2, 10)).await;
@@ -160,14 +150,7 @@ async fn packed_errors_name_the_packed_fields() {
     }
     // All or nothing: none of the refused batches stepped an episode.
     for id in [&x, &y] {
-        let seen = c
-            .observe(pb::ObserveRequest {
-                episode_id: id.clone(),
-            })
-            .await
-            .unwrap()
-            .into_inner();
-        assert_eq!(seen.info.unwrap().step, 0, "{id}");
+        assert_eq!(observe(&mut c, id).await.info.unwrap().step, 0, "{id}");
     }
     // An ended episode is named by its place in episode_ids.
     let (ended, _) = create_episode(&mut c, create(3, 1)).await;

@@ -59,8 +59,7 @@ def pin_process(cpus: Iterable[int]) -> set[int]:
     processes and threads started afterwards, such as a :class:`~explorer_client.LocalServer`
     without ``cpus``). Returns the calling thread's CPUs before, so that
     ``pin_process(previous)`` undoes it."""
-    _require_affinity()
-    wanted = cpu_set(cpus)
+    wanted = cpu_set(cpus)  # (raises NotImplementedError off Linux)
     previous = set(os.sched_getaffinity(0))
     done: set[int] = set()
     # Threads may start while this runs: go over the list until a pass finds none new.

@@ -233,6 +233,17 @@ class ExplorerClient:
         with self._owned_lock:
             self._owned.discard(episode_id)
 
+    def _replace_episode(self, old_id: str | None, seed: int | None, create_args: Mapping[str, Any], timeout: Timeout = DEFAULT) -> Any:
+        """A new episode created with ``create_args`` (those of :meth:`create` but ``seed``)
+        in place of ``old_id``, which the server no longer has; ownership moves to the new
+        one. Returns the CreateEpisode reply message (its ``reset`` is the first observation)."""
+        req = _create_request(seed=seed, **create_args)
+        reply = self._call("CreateEpisode", self._rpc.CreateEpisode, req, timeout)
+        self._own(reply.episode.episode_id)
+        if old_id is not None:
+            self._disown(old_id)
+        return reply
+
     def _raw_unary(self, method: str) -> CoreUnary:
         """A callable for ``method`` that takes an already serialized request (the
         environments' hot paths encode their own, see :mod:`explorer_client._wire`) and

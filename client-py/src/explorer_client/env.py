@@ -32,7 +32,7 @@ from gymnasium import spaces
 from ._proto import explorer_pb2 as pb
 from ._views import VECTOR_BYTES, StepResponseView
 from ._wire import StepEncoder
-from .client import ExplorerClient, _create_request, _reset_request
+from .client import ExplorerClient, _reset_request
 from .errors import EpisodeNotFound, ExplorerError
 from .local_server import LocalServer
 from .observation import ObservationMode, info_dict, observation_array, observation_space
@@ -48,6 +48,24 @@ def render_modes_of(client: ExplorerClient) -> list[str]:
     """``["rgb_array"]`` when the server can render and this client's stubs can ask it to."""
     can_ask = "Render" in pb.DESCRIPTOR.services_by_name["Explorer"].methods_by_name
     return ["rgb_array"] if can_ask and RENDER_CAPABILITY in client.server_info().capabilities else []
+
+
+def creation_args(
+    level: Level | str | int,
+    rule_set: RuleSet | str | int | None,
+    overrides: Mapping[str, Any] | None,
+    custom_timing: tuple[float, int] | None,
+    privileged_info: bool,
+) -> dict[str, Any]:
+    """The :meth:`ExplorerClient.create` arguments (all but ``seed``) of an env's episodes,
+    kept to create them again (see :func:`warn_recreated`)."""
+    return {
+        "level": None if custom_timing is not None else level,
+        "rule_set": rule_set,
+        "overrides": overrides,
+        "custom_timing": custom_timing,
+        "privileged_info": privileged_info,
+    }
 
 
 def warn_recreated(old: Sequence[str | None], new: Sequence[str]) -> None:
@@ -141,13 +159,7 @@ class ExplorerEnv(gym.Env[npt.NDArray[Any], npt.NDArray[Any]]):
             self.render_mode = render_mode
             self._mode: ObservationMode = observation
             self._dtype = np.dtype(dtype)
-            self._create_args: dict[str, Any] = {
-                "level": None if custom_timing is not None else level,
-                "rule_set": rule_set,
-                "overrides": overrides,
-                "custom_timing": custom_timing,
-                "privileged_info": privileged_info,
-            }
+            self._create_args = creation_args(level, rule_set, overrides, custom_timing, privileged_info)
             description, first = self._client.create(seed=seed, **self._create_args)
             self.episode_id = description.episode_id
             self.description = description
@@ -196,12 +208,8 @@ class ExplorerEnv(gym.Env[npt.NDArray[Any], npt.NDArray[Any]]):
         longer has (evicted after ``--idle-timeout``, or a restarted server); its first
         observation and info as a reset reply's ``reset`` message."""
         old = self.episode_id
-        req = _create_request(seed=seed, **self._create_args)
-        reply = self._client._call("CreateEpisode", self._rpc.CreateEpisode, req, self._client.timeout)
+        reply = self._client._replace_episode(old, seed, self._create_args)
         self.episode_id = reply.episode.episode_id
-        self._client._own(self.episode_id)
-        if old is not None:
-            self._client._disown(old)
         self._encoder = StepEncoder(self.episode_id)
         warn_recreated([old], [self.episode_id])
         return reply.reset

@@ -48,8 +48,8 @@ from gymnasium.vector.utils import batch_space
 from ._proto import explorer_pb2 as pb
 from ._views import StepBatchResponseView, column_from_bytes, vectors_from_bytes
 from ._wire import StepBatchEncoder
-from .client import ExplorerClient, _create_request, _reset_request
-from .env import connect, render_modes_of, warn_recreated
+from .client import ExplorerClient
+from .env import connect, creation_args, render_modes_of, warn_recreated
 from .errors import EpisodeNotFound, ExplorerError
 from .local_server import LocalServer
 from .observation import OUTCOME_LABELS, ObservationMode, observation_space
@@ -124,9 +124,9 @@ class _BatchDecoder:
         # object array costs ~5 µs, a copy ~0.4 µs).
         self._labels: dict[int, tuple[npt.NDArray[Any], npt.NDArray[Any]]] = {}
         self._outcomes = np.array([OUTCOME_LABELS[k] for k in range(max(OUTCOME_LABELS) + 1)], dtype=object)
-        # The BatchColumns columns this decoder reads, each once.
+        # The BatchColumns columns this decoder reads, each once: (name, wire dtype, width).
         names = _BASE_COLUMNS + (_RICH_COLUMNS if self.rich else ()) + (() if self.lean else _FULL_COLUMNS)
-        self._column_names = tuple(dict.fromkeys(names))
+        self._column_specs = tuple((name, *_COLUMNS[name]) for name in dict.fromkeys(names))
 
     def _read(self, o: Any, info: Any, acc: "_Acc") -> None:
         acc.vecs.append(o.vector)
@@ -238,8 +238,7 @@ class _BatchDecoder:
         the wrong length or encoding."""
         k = int(c.rows)
         col: dict[str, npt.NDArray[Any]] = {}
-        for name in self._column_names:
-            dtype, width = _COLUMNS[name]
+        for name, dtype, width in self._column_specs:
             raw = getattr(c, name)
             if view:
                 out = column_from_bytes(raw, dtype, k * width)
@@ -461,13 +460,7 @@ class ExplorerVectorEnv(VectorEnv[npt.NDArray[np.floating[Any]], npt.NDArray[np.
             if limits.max_batch and num_envs > limits.max_batch:
                 raise ValueError(f"num_envs={num_envs} exceeds the server's max_batch={limits.max_batch}")
             description = None
-            self._create_args: dict[str, Any] = {
-                "level": None if custom_timing is not None else level,
-                "rule_set": rule_set,
-                "overrides": overrides,
-                "custom_timing": custom_timing,
-                "privileged_info": privileged_info,
-            }
+            self._create_args = creation_args(level, rule_set, overrides, custom_timing, privileged_info)
             for _ in range(num_envs):
                 description, _first = self._client.create(**self._create_args)
                 self.episode_ids.append(description.episode_id)
@@ -514,28 +507,25 @@ class ExplorerVectorEnv(VectorEnv[npt.NDArray[np.floating[Any]], npt.NDArray[np.
         """The Reset replies of the sub-envs ``indices``, pipelined over one stream. Sub-envs
         whose episode the server no longer has (evicted after its ``--idle-timeout``, or a
         restarted server) get a new episode with the same arguments, with a warning."""
-        try:
-            with self._client.stream(timeout=self._client.timeout) as stream:
-                for i in indices:
-                    stream.send_reset(self.episode_ids[i], seeds[i])
-                return [stream.recv_message().reset.reset for _ in indices]
-        except EpisodeNotFound:
-            pass
-        replies, old, new = [], [], []
-        for i in indices:
-            try:
-                replies.append(self._client._call(
-                    "Reset", self._client._rpc.Reset, _reset_request(self.episode_ids[i], seeds[i]), self._client.timeout
-                ).reset)
-            except EpisodeNotFound:
-                req = _create_request(seed=seeds[i], **self._create_args)
-                reply = self._client._call("CreateEpisode", self._client._rpc.CreateEpisode, req, self._client.timeout)
-                old.append(self.episode_ids[i])
-                new.append(reply.episode.episode_id)
-                self._client._own(new[-1])
-                self._client._disown(old[-1])
-                self.episode_ids[i] = new[-1]
-                replies.append(reply.reset)
+        replies: list[Any] = []
+        gone: list[int] = []  # positions in `indices` whose episode is gone
+        with self._client.stream(timeout=self._client.timeout) as stream:
+            for i in indices:
+                stream.send_reset(self.episode_ids[i], seeds[i])
+            for k in range(len(indices)):
+                try:  # an error reply consumes only its own message: the rest still come
+                    replies.append(stream.recv_message().reset.reset)
+                except EpisodeNotFound:
+                    replies.append(None)
+                    gone.append(k)
+        old, new = [], []
+        for k in gone:
+            i = indices[k]
+            reply = self._client._replace_episode(self.episode_ids[i], seeds[i], self._create_args)
+            old.append(self.episode_ids[i])
+            self.episode_ids[i] = reply.episode.episode_id
+            new.append(self.episode_ids[i])
+            replies[k] = reply.reset
         if new:
             self._make_codec()
             warn_recreated(old, new)
