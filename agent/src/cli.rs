@@ -2,8 +2,8 @@
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
-use explorer_proto::v1 as pb;
-use explorer_server::sim::policy::PolicyKind;
+use explorer_model::policy::PolicyKind;
+use explorer_model::{Level, RuleSet};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::AtomicBool;
@@ -14,7 +14,7 @@ use crate::config::{AgentConfig, BeliefInputs, Preset};
 use crate::env::{EpisodeSpec, DEFAULT_SERVER};
 use crate::eval::{evaluate, EvalPolicy, EvalSettings};
 use crate::report::{report, ReportSettings};
-use crate::train::{level_name, train, TrainSettings};
+use crate::train::{train, TrainSettings};
 
 /// The paper's DDPG with a variational belief model, trained and evaluated through
 /// explorer-server over gRPC.
@@ -142,17 +142,16 @@ struct ReportArgs {
 
 fn spec(a: &ServerArgs) -> Result<EpisodeSpec> {
     let level = match a.level.to_ascii_lowercase().as_str() {
-        "d0" => pb::Level::D0,
-        "d1" => pb::Level::D1,
-        "d2" => pb::Level::D2,
-        "d3" => pb::Level::D3,
+        "d0" => Level::D0,
+        "d1" => Level::D1,
+        "d2" => Level::D2,
+        "d3" => Level::D3,
         other => bail!("--level `{other}`: allowed d0, d1, d2 or d3"),
     };
-    let rule_set = match a.rule_set.as_str() {
-        "paper" => pb::RuleSet::Paper,
-        "physical" => pb::RuleSet::Physical,
-        other => bail!("--rule-set `{other}`: allowed paper or physical"),
-    };
+    let rule_set: RuleSet = a
+        .rule_set
+        .parse()
+        .with_context(|| format!("--rule-set `{}`", a.rule_set))?;
     if !(1..=64).contains(&a.threads) {
         bail!("--threads {}: allowed 1 to 64", a.threads);
     }
@@ -231,7 +230,7 @@ fn eval_settings(a: EvalArgs) -> Result<EvalSettings> {
     if a.episodes == 0 || a.parallel == 0 {
         bail!("--episodes and --parallel must be at least 1");
     }
-    let level = level_name(spec.level).to_lowercase();
+    let level = spec.level.to_string().to_lowercase();
     let name = a.name.unwrap_or_else(|| match &policy {
         EvalPolicy::Baseline(k) => format!("{k}-{level}"),
         EvalPolicy::Checkpoint(p) => format!(

@@ -1,5 +1,5 @@
 //! Every hyper-parameter of the agent in one struct, with the paper's values (Table 2) as the
-//! `paper` preset and a `tuned` preset beside it (AGENT.md: better presets beside it, never in
+//! `paper` preset and a `tuned` preset beside it (docs/agent.md: better presets beside it, never in
 //! place of it).
 
 use serde::{Deserialize, Serialize};
@@ -36,7 +36,7 @@ impl fmt::Display for Preset {
     }
 }
 
-/// What the recognition network conditions on (AGENT.md Sec. 1: `--belief-inputs`).
+/// What the recognition network conditions on (docs/agent.md Sec. 1: `--belief-inputs`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum BeliefInputs {

@@ -2,9 +2,10 @@
 //! StepBatch per cycle, and the conversion of what comes back into what the agent may see
 //! ([`Percept`]) and what only the metrics may see (the privileged truth).
 
-use anyhow::{bail, ensure, Context, Result};
+use anyhow::{ensure, Context, Result};
+use explorer_model::{Level, Observation, Outcome, RuleSet, Truth};
+use explorer_proto::convert::{decode_observation, from_wire, observation_vector};
 use explorer_proto::v1 as pb;
-use explorer_server::sim::{MapPoint, Observation, Outcome, TrackObservation, Truth};
 use pb::explorer_client::ExplorerClient;
 use std::time::Duration;
 use tonic::transport::{Channel, Endpoint};
@@ -37,9 +38,9 @@ pub async fn connect(addr: &str) -> Result<ExplorerClient<Channel>> {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct EpisodeSpec {
     /// The level (D0..D3).
-    pub level: pb::Level,
+    pub level: Level,
     /// The rule set.
-    pub rule_set: pb::RuleSet,
+    pub rule_set: RuleSet,
     /// A step limit other than the level's (short episodes for tests and smoke runs).
     pub step_limit: Option<u32>,
 }
@@ -65,91 +66,35 @@ pub struct Sensed {
     pub terminated: bool,
 }
 
-fn outcome(o: i32) -> Result<Option<Outcome>> {
-    Ok(match pb::Outcome::try_from(o) {
-        Ok(pb::Outcome::Unspecified) => None,
-        Ok(pb::Outcome::Destroyed) => Some(Outcome::Destroyed),
-        Ok(pb::Outcome::Located) => Some(Outcome::Located),
-        Ok(pb::Outcome::Timeout) => Some(Outcome::Timeout),
-        Err(_) => bail!("the server sent an unknown outcome {o}"),
-    })
-}
-
 fn finite(v: f64, what: &str) -> Result<f64> {
     ensure!(v.is_finite(), "the server sent a non-finite {what}: {v}");
     Ok(v)
 }
 
-fn vec3(v: Option<&pb::Vec3>, what: &str) -> Result<[f64; 3]> {
-    let v = v.with_context(|| format!("the server sent no {what}"))?;
-    Ok([finite(v.x, what)?, finite(v.y, what)?, finite(v.z, what)?])
-}
-
-/// Converts an observation, checking everything the agent will compute with. The structured
-/// part is read when the server sent it (ResultDetail FULL, and every reset).
+/// Reads an observation through the protocol's conversions, checking everything the agent
+/// will compute with. The structured part is read when the server sent it (ResultDetail FULL,
+/// and every reset).
 fn observation(
     o: Option<&pb::Observation>,
     v_max: f64,
 ) -> Result<(Option<Observation>, [f32; 9], bool)> {
     let o = o.context("the server sent no observation")?;
-    ensure!(
-        o.vector.len() == 9,
-        "the server sent an observation vector of {} values, expected 9",
-        o.vector.len()
-    );
-    let mut vector = [0f32; 9];
-    for (dst, &v) in vector.iter_mut().zip(&o.vector) {
-        *dst = finite(v, "observation value")? as f32;
-    }
-    let Some(p) = o.position.as_ref() else {
-        return Ok((None, vector, o.target_tracked));
-    };
-    let track = match (&o.track, o.target_tracked) {
-        (Some(t), true) => {
-            let d = t
-                .displacement
-                .as_ref()
-                .context("the server sent a track without displacement")?;
-            Some(TrackObservation {
-                displacement: [
-                    finite(d.dx, "track dx")?,
-                    finite(d.dy, "track dy")?,
-                    finite(d.dh, "track dh")?,
-                ],
-                relative_velocity: vec3(t.relative_velocity.as_ref(), "relative velocity")?,
-                zeta: finite(t.zeta, "track ζ")?,
-            })
+    let vector = observation_vector(o).context("the server sent a malformed observation")?;
+    let structured = match o.position {
+        None => None,
+        Some(_) => {
+            Some(decode_observation(o, v_max).context("the server sent a malformed observation")?)
         }
-        (None, false) => None,
-        _ => bail!("the server's target_tracked flag disagrees with its track field"),
     };
-    let structured = Observation {
-        position: MapPoint {
-            x: finite(p.x, "x")?,
-            y: finite(p.y, "y")?,
-            h: finite(p.h, "h")?,
-        },
-        velocity: vec3(o.velocity.as_ref(), "velocity")?,
-        track,
-        v_max,
-    };
-    Ok((Some(structured), vector, o.target_tracked))
+    Ok((structured, vector.map(|v| v as f32), o.target_tracked))
 }
 
 fn truth(info: &pb::StepInfo) -> Result<Option<Truth>> {
-    let Some(t) = &info.truth else {
-        return Ok(None);
-    };
-    let d = t
-        .displacement
+    info.truth
         .as_ref()
-        .context("truth without displacement")?;
-    Ok(Some(Truth {
-        displacement: [d.dx, d.dy, d.dh],
-        line_of_sight: vec3(t.line_of_sight.as_ref(), "line of sight")?,
-        distance: finite(t.distance, "true distance")?,
-        behaviour_angle: t.behaviour_angle.unwrap_or(f64::NAN),
-    }))
+        .map(Truth::try_from)
+        .transpose()
+        .context("the server sent a malformed truth")
 }
 
 fn sensed_reset(r: Option<&pb::ResetResult>, v_max: f64) -> Result<Sensed> {
@@ -177,7 +122,8 @@ fn sensed_step(r: Option<&pb::StepResult>, v_max: f64) -> Result<Sensed> {
     let info = r.info.as_ref().context("the server sent no info")?;
     let (structured, obs, tracked) = observation(r.observation.as_ref(), v_max)?;
     let reward = finite(r.reward, "reward")?;
-    let outcome = outcome(r.outcome)?;
+    let outcome = from_wire::<pb::Outcome>(r.outcome, "outcome")
+        .context("the server sent an unknown outcome")?;
     ensure!(
         outcome.is_some() == (r.terminated || r.truncated),
         "the server's outcome disagrees with terminated/truncated"
@@ -230,8 +176,11 @@ impl BatchEnv {
             let mut c = client.clone();
             calls.push(tokio::spawn(async move {
                 c.create_episode(pb::CreateEpisodeRequest {
-                    timing: Some(pb::create_episode_request::Timing::Level(spec.level as i32)),
-                    rule_set: spec.rule_set as i32,
+                    timing: Some(pb::create_episode_request::Timing::Level(pb::Level::from(
+                        spec.level,
+                    )
+                        as i32)),
+                    rule_set: pb::RuleSet::from(spec.rule_set) as i32,
                     overrides: spec.step_limit.map(|n| pb::Parameters {
                         step_limit: Some(n),
                         ..Default::default()
@@ -364,7 +313,7 @@ impl BatchEnv {
 /// cleared; evaluation episode `i` gets `2⁶³ + i`: the two sets are disjoint by construction,
 /// and evaluation uses the same list for every policy.
 pub fn train_seed(run_seed: u64, index: u64) -> u64 {
-    explorer_server::sim::derive_seed(run_seed, index) & (u64::MAX >> 1)
+    explorer_model::derive_seed(run_seed, index) & (u64::MAX >> 1)
 }
 
 /// The seed of evaluation episode `index` (see [`train_seed`]).
@@ -408,7 +357,7 @@ mod tests {
         assert!(observation(Some(&o), 0.3).is_err());
         o.vector[4] = 0.0;
         o.target_tracked = true;
-        assert!(format!("{:#}", observation(Some(&o), 0.3).unwrap_err()).contains("flag"));
+        assert!(format!("{:#}", observation(Some(&o), 0.3).unwrap_err()).contains("target_tracked"));
         o.target_tracked = false;
         let (s, v, tracked) = observation(Some(&o), 0.3).unwrap();
         assert!(!tracked && s.unwrap().track.is_none() && v == [0.0; 9]);

@@ -3,8 +3,8 @@
 //! with WR, PMC, MAR, BHA, episode length and time.
 
 use anyhow::{bail, Context, Result};
-use explorer_server::sim::policy::{Policy, PolicyKind};
-use explorer_server::sim::{derive_seed, Aggregate};
+use explorer_model::policy::{Policy, PolicyKind};
+use explorer_model::{derive_seed, Aggregate};
 use serde::{Deserialize, Serialize};
 use std::fs;
 use std::path::PathBuf;
@@ -16,14 +16,14 @@ use crate::belief::{BeliefFilter, Percept};
 use crate::checkpoint::{resolve_checkpoint, write_text_atomic};
 use crate::env::{connect, eval_seed, BatchEnv, EpisodeSpec, Sensed};
 use crate::metrics::{EpisodeRecord, EpisodeTracker, JsonlWriter};
-use crate::train::{level_name, machine_description, rule_set_name};
+use crate::train::machine_description;
 
 /// What to evaluate.
 #[derive(Debug, Clone)]
 pub enum EvalPolicy {
     /// A checkpoint directory, or a run directory (its latest checkpoint).
     Checkpoint(PathBuf),
-    /// A baseline of SPEC.md Sec. 12.
+    /// A baseline of docs/model.md Sec. 12.
     Baseline(PolicyKind),
 }
 
@@ -252,8 +252,8 @@ pub fn evaluate(s: &EvalSettings) -> Result<EvalSummary> {
     let summary = EvalSummary {
         policy: policy_name,
         agent: agent_desc,
-        level: level_name(s.spec.level).into(),
-        rule_set: rule_set_name(s.spec.rule_set),
+        level: s.spec.level.to_string(),
+        rule_set: s.spec.rule_set.name().into(),
         episodes: aggregate.episodes,
         wr: aggregate.win_rate(),
         pmc: aggregate.mission_completion(),

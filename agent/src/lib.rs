@@ -1,4 +1,4 @@
-//! The learning agent of AGENT.md: the paper's DDPG (Sec. IV-A) acting on the belief of a
+//! The learning agent of docs/agent.md: the paper's DDPG (Sec. IV-A) acting on the belief of a
 //! variational model (Sec. IV-B), on tch (libtorch), trained and evaluated through
 //! explorer-server over gRPC only.
 //!
@@ -25,4 +25,5 @@ pub mod noise;
 pub mod optim;
 pub mod replay;
 pub mod report;
+pub mod tensor_ring;
 pub mod train;

@@ -1,8 +1,8 @@
-//! Episode metrics on the client side (SPEC.md Sec. 10: WR, PMC, MAR of Eq. 24, BHA) and the
+//! Episode metrics on the client side (docs/model.md Sec. 10: WR, PMC, MAR of Eq. 24, BHA) and the
 //! append-only JSONL files they are written to.
 
 use anyhow::{Context, Result};
-use explorer_server::sim::{EpisodeRecorder, EpisodeSummary, Outcome};
+use explorer_model::{EpisodeRecorder, EpisodeSummary, Outcome};
 use serde::{Deserialize, Serialize};
 use std::fs::{self, File, OpenOptions};
 use std::io::Write;

@@ -3,7 +3,7 @@
 //! Table-4-style summary as Markdown, from the files `train` and `eval` wrote.
 
 use anyhow::{bail, Context, Result};
-use explorer_server::sim::{curve_window, windowed_means};
+use explorer_model::{curve_window, windowed_means};
 use plotters::prelude::*;
 use plotters::style::{register_font, FontStyle};
 use std::collections::BTreeMap;

@@ -160,22 +160,6 @@ pub fn machine_description() -> String {
     format!("{model}, {cores} logical cores")
 }
 
-/// Level name of a spec.
-pub fn level_name(l: explorer_proto::v1::Level) -> &'static str {
-    use explorer_proto::v1::Level;
-    match l {
-        Level::Unspecified | Level::D0 => "D0",
-        Level::D1 => "D1",
-        Level::D2 => "D2",
-        Level::D3 => "D3",
-    }
-}
-
-/// Rule-set name of a spec, as reports write it ("paper", "physical").
-pub fn rule_set_name(r: explorer_proto::v1::RuleSet) -> String {
-    r.as_str_name().to_lowercase().replace("rule_set_", "")
-}
-
 /// Everything the loop mutates.
 struct Learner {
     agent: Agent,
@@ -400,8 +384,8 @@ pub fn train(s: &TrainSettings, stop: Arc<AtomicBool>) -> Result<TrainSummary> {
         .collect();
     let (env, first) = rt.block_on(BatchEnv::create(client, s.spec, &first_seeds, false))?;
     let info = RunInfo {
-        level: level_name(s.spec.level).into(),
-        rule_set: rule_set_name(s.spec.rule_set),
+        level: s.spec.level.to_string(),
+        rule_set: s.spec.rule_set.name().into(),
         seed: s.seed,
         config: cfg.clone(),
         torch_threads: tch::get_num_threads(),

@@ -1,5 +1,7 @@
 //! Train → checkpoint → resume → evaluate → report against a real explorer-server started
-//! in-process (the shared helper of the tests/ crate), over gRPC only.
+//! as its own process (`common::ServerProcess`), over gRPC only.
+
+mod common;
 
 use explorer_agent::config::AgentConfig;
 use explorer_agent::env::EpisodeSpec;
@@ -7,23 +9,18 @@ use explorer_agent::eval::{evaluate, EvalPolicy, EvalSettings};
 use explorer_agent::metrics::{read_jsonl, EpisodeRecord};
 use explorer_agent::report::{report, ReportSettings};
 use explorer_agent::train::{train, ProgressRecord, TrainSettings};
-use explorer_proto::v1 as pb;
-use explorer_server::sim::policy::PolicyKind;
-use explorer_tests::TestServer;
+use explorer_model::policy::PolicyKind;
+use explorer_model::{Level, RuleSet};
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::Duration;
 
-/// A server on its own runtime (the agent's commands run their own, blocking).
-fn server() -> (tokio::runtime::Runtime, TestServer) {
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()
-        .unwrap();
-    let server = rt.block_on(TestServer::start_default());
-    (rt, server)
+use common::ServerProcess;
+
+/// A server process (the agent's commands run their own runtime, blocking).
+fn server() -> ServerProcess {
+    ServerProcess::start()
 }
 
 fn temp_dir(name: &str) -> PathBuf {
@@ -53,11 +50,11 @@ fn small_config() -> AgentConfig {
 #[test]
 fn train_resume_evaluate_and_report_through_the_server() {
     tch::set_num_threads(1);
-    let (_rt, server) = server();
+    let server = server();
     let addr = format!("http://{}", server.addr);
     let spec = EpisodeSpec {
-        level: pb::Level::D0,
-        rule_set: pb::RuleSet::Paper,
+        level: Level::D0,
+        rule_set: RuleSet::Paper,
         step_limit: Some(60),
     };
     let run_dir = temp_dir("e2e-run");
@@ -180,7 +177,7 @@ fn train_resume_evaluate_and_report_through_the_server() {
 #[test]
 fn paper_preset_ablation_and_belief_inputs_train_through_the_server() {
     tch::set_num_threads(1);
-    let (_rt, server) = server();
+    let server = server();
     let mut paper = AgentConfig::paper();
     paper.imagined_fraction = 0.25;
     let mut off = small_config();
@@ -201,8 +198,8 @@ fn paper_preset_ablation_and_belief_inputs_train_through_the_server() {
             &TrainSettings {
                 server: format!("http://{}", server.addr),
                 spec: EpisodeSpec {
-                    level: pb::Level::D1,
-                    rule_set: pb::RuleSet::Physical,
+                    level: Level::D1,
+                    rule_set: RuleSet::Physical,
                     step_limit: Some(40),
                 },
                 cfg,

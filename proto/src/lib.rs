@@ -1,6 +1,9 @@
 //! The `explorer.v1` protocol: the code generated from `proto/explorer/v1/explorer.proto`
 //! (messages, the `Explorer` client and server), and the encoded file descriptor set for
-//! server reflection. Server, agent and tests all depend on this one crate.
+//! server reflection, and [`convert`]: the one place where the messages meet the model's types
+//! (`explorer_model`). Server, agent and tests all depend on this one crate.
+
+pub mod convert;
 
 /// The `explorer.v1` package.
 pub mod v1 {

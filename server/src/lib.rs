@@ -1,7 +1,6 @@
 //! Explorer: the authoritative simulation of UCAV target search in cognitive electronic
 //! warfare (the game Explorer on the vCEW framework), and the server that owns its episodes.
 //!
-//! - [`sim`]: the model of `SPEC.md`, free of any networking.
 //! - [`cli`]: the `explorer-server` command line.
 //! - [`render`]: frames of the paper's Fig. 1 layout, as PNG and animated GIF.
 //! - [`service`]: the `explorer.v1` gRPC service and server.
@@ -16,5 +15,4 @@ pub use mimalloc::MiMalloc as Allocator;
 pub mod cli;
 pub mod render;
 pub mod service;
-pub mod sim;
 pub mod web;

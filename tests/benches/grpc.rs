@@ -11,8 +11,8 @@ use std::time::{Duration, Instant};
 #[global_allocator]
 static ALLOCATOR: explorer_server::Allocator = explorer_server::Allocator;
 
+use explorer_model::{Cylinder, Episode, Params};
 use explorer_server::service::{Limits, ServerConfig};
-use explorer_server::sim::{Cylinder, Episode, Params};
 use explorer_tests::*;
 use pb::stream_steps_request::Request as In;
 

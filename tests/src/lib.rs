@@ -6,7 +6,8 @@ use std::net::SocketAddr;
 use std::time::Duration;
 
 pub use explorer_proto::v1 as pb;
-use explorer_server::service::{self, Limits, ServeError, ServerConfig};
+use explorer_server::service::{Limits, ServeError, ServerConfig, Service};
+use explorer_server::web::{serve_web, WebState};
 use pb::explorer_client::ExplorerClient;
 use tokio::net::TcpListener;
 use tokio::sync::oneshot;
@@ -64,15 +65,18 @@ impl TestServer {
         };
         let web_addr = web_listener.as_ref().map(|l| l.local_addr().unwrap());
         let (tx, rx) = oneshot::channel::<()>();
-        let handle = tokio::spawn(service::run_with_web(
-            config,
-            listener,
-            metrics_listener,
-            web_listener,
-            async {
-                let _ = rx.await;
-            },
-        ));
+        // Composed as the command line composes them: the web view beside the service.
+        let service = Service::new(config);
+        if let Some(listener) = web_listener {
+            let state = WebState {
+                table: service.table(),
+                draining: service.draining(),
+            };
+            tokio::spawn(serve_web(listener, state));
+        }
+        let handle = tokio::spawn(service.run(listener, metrics_listener, async {
+            let _ = rx.await;
+        }));
         TestServer {
             addr,
             metrics_addr,
@@ -281,8 +285,8 @@ pub fn packed(mut request: pb::StepBatchRequest) -> pb::StepBatchRequest {
 /// A deterministic action sequence: item `i` of stream `stream`, each component in
 /// [-1.2, 1.2] (slightly outside the box, so that clipping is exercised).
 pub fn action(stream: u64, i: u64) -> [f64; 2] {
-    let a = explorer_server::sim::derive_seed(stream, 2 * i);
-    let b = explorer_server::sim::derive_seed(stream, 2 * i + 1);
+    let a = explorer_model::derive_seed(stream, 2 * i);
+    let b = explorer_model::derive_seed(stream, 2 * i + 1);
     let unit = |x: u64| (x >> 11) as f64 / (1u64 << 53) as f64;
     [2.4 * unit(a) - 1.2, 2.4 * unit(b) - 1.2]
 }

@@ -4,7 +4,7 @@
 //! own StreamSteps stream (unary calls cost about 1 ms each in a debug build; the stream
 //! keeps the test within its time budget while both paths run concurrently).
 
-use explorer_server::sim::{Episode, Level, Params, RuleSet};
+use explorer_model::{Episode, Level, Params, RuleSet};
 use explorer_tests::*;
 use pb::stream_steps_request::Request as In;
 use pb::stream_steps_response::Response as Out;

@@ -1,7 +1,7 @@
 //! Full episodes over the wire to every outcome, and the trajectory over the wire (unary,
 //! batched and streamed) equal to the in-process model bit for bit.
 
-use explorer_server::sim::{direction_to_action, Episode, Level, Outcome, Params, RuleSet, Vec3};
+use explorer_model::{direction_to_action, Episode, Level, Outcome, Params, RuleSet, Vec3};
 use explorer_tests::*;
 use tonic::Code;
 
@@ -129,7 +129,7 @@ async fn enough_detections_locate_the_station() {
 }
 
 /// Compares a wire transition with an in-process one, bit for bit.
-fn assert_same(wire: &pb::StepResult, local: &explorer_server::sim::StepResult, at: &str) {
+fn assert_same(wire: &pb::StepResult, local: &explorer_model::StepResult, at: &str) {
     let o = wire.observation.as_ref().unwrap();
     assert_eq!(
         bits(&o.vector),

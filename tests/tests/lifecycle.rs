@@ -3,8 +3,8 @@
 
 use std::time::{Duration, Instant};
 
+use explorer_model::{Episode, Params};
 use explorer_server::service::{Limits, ServerConfig};
-use explorer_server::sim::{Episode, Params};
 use explorer_tests::*;
 use tonic::Code;
 

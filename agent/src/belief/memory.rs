@@ -6,6 +6,7 @@
 use tch::{Device, Kind, Tensor};
 
 use crate::config::{ACTION_DIM, OBS_DIM};
+use crate::tensor_ring::TensorRing;
 
 /// A batch of windows, `[B, W, ·]` (`h0`, `c0`: `[layers, B, hidden]`).
 #[derive(Debug)]
@@ -36,10 +37,7 @@ pub struct SequenceBatch {
 #[derive(Debug)]
 pub struct SequenceMemory {
     window: i64,
-    capacity: i64,
-    len: i64,
-    next: i64,
-    data: SequenceBatch,
+    ring: TensorRing,
 }
 
 impl SequenceMemory {
@@ -57,32 +55,33 @@ impl SequenceMemory {
         let z = |shape: &[i64]| Tensor::zeros(shape, (Kind::Float, device));
         SequenceMemory {
             window: w,
-            capacity: c,
-            len: 0,
-            next: 0,
-            data: SequenceBatch {
-                obs: z(&[c, w, OBS_DIM]),
-                flag: z(&[c, w, 1]),
-                prev_action: z(&[c, w, ACTION_DIM]),
-                prev_reward: z(&[c, w, 1]),
-                mask: z(&[c, w]),
-                start: z(&[c]),
-                h0: z(&[layers, c, hidden]),
-                c0: z(&[layers, c, hidden]),
-                pre_mean: z(&[c, latent]),
-                pre_logvar: z(&[c, latent]),
-            },
+            ring: TensorRing::new(
+                "seq",
+                c,
+                vec![
+                    ("obs", z(&[c, w, OBS_DIM]), 0),
+                    ("flag", z(&[c, w, 1]), 0),
+                    ("prev_action", z(&[c, w, ACTION_DIM]), 0),
+                    ("prev_reward", z(&[c, w, 1]), 0),
+                    ("mask", z(&[c, w]), 0),
+                    ("start", z(&[c]), 0),
+                    ("h0", z(&[layers, c, hidden]), 1),
+                    ("c0", z(&[layers, c, hidden]), 1),
+                    ("pre_mean", z(&[c, latent]), 0),
+                    ("pre_logvar", z(&[c, latent]), 0),
+                ],
+            ),
         }
     }
 
     /// Windows stored.
     pub fn len(&self) -> usize {
-        self.len as usize
+        self.ring.len()
     }
 
     /// Whether nothing is stored.
     pub fn is_empty(&self) -> bool {
-        self.len == 0
+        self.ring.is_empty()
     }
 
     /// The window length W.
@@ -90,76 +89,55 @@ impl SequenceMemory {
         self.window as usize
     }
 
+    /// Stores one window, padded with zeros (and mask 0) after its last step.
     fn push(&mut self, w: &WindowBuilder) {
-        let i = self.next;
-        let n = w.steps as i64;
         let full = self.window;
-        let put = |dst: &Tensor, values: &[f32], width: i64| {
+        let padded = |values: &[f32], width: i64| {
             let mut padded = vec![0f32; (full * width) as usize];
             padded[..values.len()].copy_from_slice(values);
-            let mut row = dst.get(i);
-            row.copy_(&Tensor::from_slice(&padded).view([full, width]));
+            Tensor::from_slice(&padded).view([1, full, width])
         };
-        put(&self.data.obs, &w.obs, OBS_DIM);
-        put(&self.data.flag, &w.flag, 1);
-        put(&self.data.prev_action, &w.prev_action, ACTION_DIM);
-        put(&self.data.prev_reward, &w.prev_reward, 1);
         let mut mask = vec![0f32; full as usize];
-        mask[..n as usize].iter_mut().for_each(|m| *m = 1.0);
-        self.data.mask.get(i).copy_(&Tensor::from_slice(&mask));
-        let _ = self
-            .data
-            .start
-            .get(i)
-            .fill_(if w.start { 1.0 } else { 0.0 });
-        self.data.h0.select(1, i).copy_(&w.h0);
-        self.data.c0.select(1, i).copy_(&w.c0);
-        self.data.pre_mean.get(i).copy_(&w.pre_mean);
-        self.data.pre_logvar.get(i).copy_(&w.pre_logvar);
-        self.next = (self.next + 1) % self.capacity;
-        self.len = (self.len + 1).min(self.capacity);
+        mask[..w.steps].iter_mut().for_each(|m| *m = 1.0);
+        let device = self.ring.column(0).device();
+        let on = |t: Tensor| t.to_device(device);
+        let values = [
+            on(padded(&w.obs, OBS_DIM)),
+            on(padded(&w.flag, 1)),
+            on(padded(&w.prev_action, ACTION_DIM)),
+            on(padded(&w.prev_reward, 1)),
+            on(Tensor::from_slice(&mask).view([1, full])),
+            on(Tensor::from_slice(&[if w.start { 1f32 } else { 0.0 }])),
+            w.h0.unsqueeze(1),
+            w.c0.unsqueeze(1),
+            w.pre_mean.unsqueeze(0),
+            w.pre_logvar.unsqueeze(0),
+        ];
+        self.ring.push(&values.each_ref());
     }
 
     /// `batch` windows drawn uniformly with replacement (torch's generator: seed it with
     /// `tch::manual_seed`).
     pub fn sample(&self, batch: usize) -> SequenceBatch {
-        assert!(self.len > 0, "sample from an empty sequence memory");
-        let idx = Tensor::randint(self.len, [batch as i64], (Kind::Int64, Device::Cpu))
-            .to_device(self.data.obs.device());
-        let d = &self.data;
+        let [obs, flag, prev_action, prev_reward, mask, start, h0, c0, pre_mean, pre_logvar]: [Tensor; 10] =
+            self.ring.sample(batch).try_into().expect("ten columns");
         SequenceBatch {
-            obs: d.obs.index_select(0, &idx),
-            flag: d.flag.index_select(0, &idx),
-            prev_action: d.prev_action.index_select(0, &idx),
-            prev_reward: d.prev_reward.index_select(0, &idx),
-            mask: d.mask.index_select(0, &idx),
-            start: d.start.index_select(0, &idx),
-            h0: d.h0.index_select(1, &idx),
-            c0: d.c0.index_select(1, &idx),
-            pre_mean: d.pre_mean.index_select(0, &idx),
-            pre_logvar: d.pre_logvar.index_select(0, &idx),
+            obs,
+            flag,
+            prev_action,
+            prev_reward,
+            mask,
+            start,
+            h0,
+            c0,
+            pre_mean,
+            pre_logvar,
         }
     }
 
     /// Every tensor of the memory with its counters, named, for a checkpoint.
     pub fn state(&self) -> Vec<(String, Tensor)> {
-        let d = &self.data;
-        vec![
-            ("seq.obs".into(), d.obs.shallow_clone()),
-            ("seq.flag".into(), d.flag.shallow_clone()),
-            ("seq.prev_action".into(), d.prev_action.shallow_clone()),
-            ("seq.prev_reward".into(), d.prev_reward.shallow_clone()),
-            ("seq.mask".into(), d.mask.shallow_clone()),
-            ("seq.start".into(), d.start.shallow_clone()),
-            ("seq.h0".into(), d.h0.shallow_clone()),
-            ("seq.c0".into(), d.c0.shallow_clone()),
-            ("seq.pre_mean".into(), d.pre_mean.shallow_clone()),
-            ("seq.pre_logvar".into(), d.pre_logvar.shallow_clone()),
-            (
-                "seq.counters".into(),
-                Tensor::from_slice(&[self.len, self.next]),
-            ),
-        ]
+        self.ring.state()
     }
 
     /// Restores [`SequenceMemory::state`].
@@ -167,27 +145,7 @@ impl SequenceMemory {
         &mut self,
         named: &std::collections::HashMap<String, Tensor>,
     ) -> anyhow::Result<()> {
-        let d = &mut self.data;
-        for (key, dst) in [
-            ("seq.obs", &mut d.obs),
-            ("seq.flag", &mut d.flag),
-            ("seq.prev_action", &mut d.prev_action),
-            ("seq.prev_reward", &mut d.prev_reward),
-            ("seq.mask", &mut d.mask),
-            ("seq.start", &mut d.start),
-            ("seq.h0", &mut d.h0),
-            ("seq.c0", &mut d.c0),
-            ("seq.pre_mean", &mut d.pre_mean),
-            ("seq.pre_logvar", &mut d.pre_logvar),
-        ] {
-            crate::optim::restore_into(named, key, dst)?;
-        }
-        let c = named
-            .get("seq.counters")
-            .ok_or_else(|| anyhow::anyhow!("`seq.counters` is missing from the checkpoint"))?;
-        self.len = c.f_int64_value(&[0])?.clamp(0, self.capacity);
-        self.next = c.f_int64_value(&[1])?.rem_euclid(self.capacity);
-        Ok(())
+        self.ring.load_state(named)
     }
 }
 
@@ -301,11 +259,11 @@ mod tests {
         }
         rec.flush(&mut mem, 0);
         assert_eq!(mem.len(), 2);
-        assert_eq!(mem.data.start.double_value(&[0]), 1.0);
-        assert_eq!(mem.data.start.double_value(&[1]), 0.0);
-        assert_eq!(mem.data.obs.double_value(&[1, 1, 0]), 5.0);
+        assert_eq!(mem.ring.column(5).double_value(&[0]), 1.0);
+        assert_eq!(mem.ring.column(5).double_value(&[1]), 0.0);
+        assert_eq!(mem.ring.column(0).double_value(&[1, 1, 0]), 5.0);
         assert_eq!(
-            Vec::<f32>::try_from(mem.data.mask.get(1)).unwrap(),
+            Vec::<f32>::try_from(mem.ring.column(4).get(1)).unwrap(),
             vec![1.0, 1.0, 0.0, 0.0]
         );
         // Two more windows wrap around the capacity of 3.
@@ -315,7 +273,7 @@ mod tests {
         }
         assert_eq!(mem.len(), 3);
         assert_eq!(
-            mem.data.obs.double_value(&[0, 0, 0]),
+            mem.ring.column(0).double_value(&[0, 0, 0]),
             104.0,
             "oldest window overwritten"
         );

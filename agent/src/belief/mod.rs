@@ -5,7 +5,7 @@
 //!
 //! Time indexing. S_1 is the state of the first observation O_1 (after a reset). The action
 //! A_{t−1} chosen on O_{t−1} moves the world to S_t, and the step returns O_t and the reward
-//! R_{t−1}, which SPEC.md Sec. 8 computes from the positions after the move: so S_t emits O_t
+//! R_{t−1}, which docs/model.md Sec. 8 computes from the positions after the move: so S_t emits O_t
 //! and R_{t−1}, the transition is p(S_t | S_{t−1}, A_{t−1}), and the recognition input at t is
 //! [O_t, target_tracked_t, A_{t−1}, R_{t−1}] (zeros for A_0 and R_0 at a reset, where no reward
 //! is emitted).

@@ -1,5 +1,5 @@
 //! `explorer-server baseline`: a baseline policy over N episodes on all cores, with the
-//! metrics of Sec. 10 and the throughput.
+//! metrics of docs/model.md Sec. 10 and the throughput.
 
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -12,8 +12,8 @@ use serde::Serialize;
 
 use super::CliError;
 use crate::render::{record_baseline_to_file, GifOptions, RenderError};
-use crate::sim::policy::PolicyKind;
-use crate::sim::{play_baseline, Aggregate, EpisodeSummary, Level, Params, RuleSet};
+use explorer_model::policy::PolicyKind;
+use explorer_model::{play_baseline, Aggregate, EpisodeSummary, Level, Params, RuleSet};
 
 /// Raw flags of `baseline`.
 #[derive(Debug, Args)]

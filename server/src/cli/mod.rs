@@ -10,7 +10,7 @@ pub use baseline::{
 
 pub use serve::{run_serve, ServeArgs, ServeSettings};
 
-use crate::sim::SimError;
+use explorer_model::SimError;
 
 /// The command line's one error type.
 #[derive(Debug, thiserror::Error)]

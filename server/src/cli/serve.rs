@@ -8,7 +8,8 @@ use std::time::Duration;
 use clap::Args;
 
 use super::CliError;
-use crate::service::{self, Limits, ServerConfig, TlsPem};
+use crate::service::{self, Limits, ServerConfig, Service, TlsPem};
+use crate::web::{self, WebState};
 
 /// Raw flags of `serve`.
 #[derive(Debug, Args)]
@@ -19,21 +20,21 @@ pub struct ServeArgs {
     pub addr: String,
     /// Most episodes held at once; CreateEpisode and Restore beyond it fail with
     /// RESOURCE_EXHAUSTED. At least 1.
-    #[arg(long, env = "EXPLORER_MAX_EPISODES", default_value_t = 1024)]
+    #[arg(long, env = "EXPLORER_MAX_EPISODES", default_value_t = Limits::DEFAULT.max_episodes)]
     pub max_episodes: usize,
     /// Seconds after which an episode that no call has touched is evicted; 0 = never.
     #[arg(
         long,
         env = "EXPLORER_IDLE_TIMEOUT",
-        default_value_t = 600.0,
+        default_value_t = Limits::DEFAULT_IDLE_TIMEOUT_SECONDS,
         value_name = "SECONDS"
     )]
     pub idle_timeout: f64,
     /// Most items in one StepBatch; more fail with RESOURCE_EXHAUSTED. At least 1.
-    #[arg(long, env = "EXPLORER_MAX_BATCH", default_value_t = 1024)]
+    #[arg(long, env = "EXPLORER_MAX_BATCH", default_value_t = Limits::DEFAULT.max_batch)]
     pub max_batch: usize,
     /// Largest request or reply message, bytes, [65536, 1073741824].
-    #[arg(long, env = "EXPLORER_MAX_MESSAGE_BYTES", default_value_t = 4 << 20)]
+    #[arg(long, env = "EXPLORER_MAX_MESSAGE_BYTES", default_value_t = Limits::DEFAULT.max_message_bytes)]
     pub max_message_bytes: usize,
     /// Serve Prometheus metrics at http://ADDR/metrics (off when absent).
     #[arg(long, env = "EXPLORER_METRICS_ADDR")]
@@ -57,7 +58,7 @@ pub struct ServeArgs {
     #[arg(
         long,
         env = "EXPLORER_DRAIN_TIMEOUT",
-        default_value_t = 10.0,
+        default_value_t = ServerConfig::DEFAULT_DRAIN_TIMEOUT_SECONDS,
         value_name = "SECONDS"
     )]
     pub drain_timeout: f64,
@@ -234,14 +235,26 @@ pub fn run_serve(settings: ServeSettings) -> Result<(), CliError> {
         if !settings.addr.ip().is_loopback() && settings.config.auth_token.is_none() {
             tracing::warn!(addr = %settings.addr, "listening beyond loopback without --auth-token-file: anyone who can reach it can use it");
         }
-        service::run_with_web(
-            settings.config,
-            listener,
-            metrics,
-            web,
-            service::shutdown_signal(),
-        )
-        .await?;
+        // The gRPC service and the web view over the same episodes.
+        let service = Service::new(settings.config);
+        if let Some(listener) = web {
+            let web_addr = listener
+                .local_addr()
+                .map_err(|e| CliError::Flag(format!("--web-addr: {e}")))?;
+            let state = WebState {
+                table: service.table(),
+                draining: service.draining(),
+            };
+            tokio::spawn(async move {
+                if let Err(e) = web::serve_web(listener, state).await {
+                    tracing::error!(error = %e, "web view failed");
+                }
+            });
+            tracing::info!(%web_addr, "web view on http://{web_addr}/");
+        }
+        service
+            .run(listener, metrics, service::shutdown_signal())
+            .await?;
         Ok(())
     })
 }

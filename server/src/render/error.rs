@@ -2,7 +2,7 @@
 
 use thiserror::Error;
 
-use crate::sim::SimError;
+use explorer_model::SimError;
 
 /// Everything rendering and recording can fail with.
 #[derive(Debug, Error)]

@@ -15,7 +15,7 @@ use super::history::{Sample, TrajectoryRecorder};
 use super::palette::{Palette, TRANSPARENT};
 use super::scene::Scene;
 use super::theme::{FRAME_HEIGHT, FRAME_WIDTH};
-use crate::sim::Episode;
+use explorer_model::Episode;
 
 /// How an episode GIF is sampled and timed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -252,7 +252,7 @@ fn delta_frame(previous: &[u8], current: &[u8], width: usize) -> Frame<'static> 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::{Level, Params, RuleSet};
+    use explorer_model::{Level, Params, RuleSet};
 
     #[test]
     fn frames_are_evenly_spaced_within_the_budget() {

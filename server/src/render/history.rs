@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::sim::{Episode, MapPoint};
+use explorer_model::{Episode, MapPoint};
 
 /// One recorded state of an episode.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -94,7 +94,7 @@ impl TrajectoryRecorder {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::{Level, Params, RuleSet};
+    use explorer_model::{Level, Params, RuleSet};
 
     fn episode() -> Episode {
         Episode::new(Params::for_level(Level::D0, RuleSet::Paper), 7).expect("valid params")

@@ -11,7 +11,7 @@ use super::theme::{
     km_to_px, map_to_pixel, BOUNDARY_BAND, DESTROYED, GRID, GRID_MAJOR, MAP_BG, MAP_SIZE, OUTLINE,
     SEARCHING, STATION, STATION_RANGE, TEXT_DIM, TIMEOUT, TRACKED, TRAIL_TRACKED, UCAV, UCAV_TRAIL,
 };
-use crate::sim::{MapPoint, Outcome, HALF_WIDTH};
+use explorer_model::{MapPoint, Outcome, HALF_WIDTH};
 
 /// The map's rectangle in the frame.
 pub const MAP_RECT: PixelRect = PixelRect::new(0, 0, MAP_SIZE as i32, MAP_SIZE as i32);
@@ -156,7 +156,7 @@ fn draw_trails(canvas: &mut Canvas, scene: &Scene) {
 }
 
 /// The UCAV radar's ρ_max circle, and while it tracks: the estimate, a dashed line to it and
-/// a circle of radius ζ·(estimated distance), the size of the ranging error of Sec. 5.
+/// a circle of radius ζ·(estimated distance), the size of the ranging error of docs/model.md Sec. 5.
 fn draw_radar(canvas: &mut Canvas, scene: &Scene) {
     let centre = pixel(scene.ucav.position);
     let radius = km_to_px(scene.rho_max);

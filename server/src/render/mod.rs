@@ -1,9 +1,9 @@
 //! The display of an episode, drawn without a window: frames laid out as the paper's Fig. 1
 //! (a 600 × 600 top-view map at 1 px = 25 m beside a 450-wide status panel, 1050 × 600 in
 //! all), PNG stills and animated GIFs of whole episodes. Pure Rust drawing with an embedded
-//! DejaVu Sans Mono; like [`crate::sim`], it knows nothing of tokio, tonic or protobuf.
+//! DejaVu Sans Mono; like [`explorer_model`], it knows nothing of tokio, tonic or protobuf.
 //!
-//! - [`Scene`]: what one frame shows, taken from an [`crate::sim::Episode`] and its
+//! - [`Scene`]: what one frame shows, taken from an [`explorer_model::Episode`] and its
 //!   [`TrajectoryRecorder`].
 //! - [`render`], [`render_rgba`], [`render_png`]: one frame.
 //! - [`EpisodeGif`]: collects an episode's states as it runs and writes at most 200 of them,

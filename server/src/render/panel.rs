@@ -11,7 +11,7 @@ use super::theme::{
     BOUNDARY_BAND, DESTROYED, FRAME_HEIGHT, HEADING, MAP_SIZE, OUTLINE, PANEL_BG, PANEL_RULE,
     PANEL_WIDTH, SEARCHING, STATION, TEXT, TEXT_DIM, TRACKED, UCAV,
 };
-use crate::sim::{DEPTH, H_MAX, H_MIN};
+use explorer_model::{DEPTH, H_MAX, H_MIN};
 
 /// The panel's rectangle in the frame.
 pub const PANEL_RECT: PixelRect =

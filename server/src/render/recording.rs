@@ -8,8 +8,8 @@ use std::path::Path;
 use super::error::RenderError;
 use super::gif::{EpisodeGif, GifOptions};
 use super::history::TrajectoryRecorder;
-use crate::sim::policy::PolicyKind;
-use crate::sim::{play_baseline_with, EpisodeSummary, Params};
+use explorer_model::policy::PolicyKind;
+use explorer_model::{play_baseline_with, EpisodeSummary, Params};
 
 /// What a recording produced.
 #[derive(Debug, Clone, Copy, PartialEq)]

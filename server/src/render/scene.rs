@@ -6,7 +6,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::history::{Sample, TrajectoryRecorder};
-use crate::sim::{
+use explorer_model::{
     CollisionSampling, Entity, Episode, Level, MapPoint, Outcome, RewardTerms, RuleSet,
 };
 
@@ -178,7 +178,7 @@ impl Scene {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::Params;
+    use explorer_model::Params;
 
     #[test]
     fn a_scene_reports_the_episode_it_was_taken_from() {

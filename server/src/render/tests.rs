@@ -6,8 +6,8 @@ use super::font::draw_text;
 use super::palette::Palette;
 use super::panel::{STEP_VALUE_ORIGIN, STEP_VALUE_STYLE};
 use super::*;
-use crate::sim::policy::PolicyKind;
-use crate::sim::{play_baseline_with, Episode, Level, MapPoint, Params, RuleSet};
+use explorer_model::policy::PolicyKind;
+use explorer_model::{play_baseline_with, Episode, Level, MapPoint, Params, RuleSet};
 
 /// A scene of a real episode of the random baseline after `steps` steps (or its end).
 fn scene_after(params: &Params, seed: u64, steps: u32) -> Scene {
@@ -219,7 +219,7 @@ fn a_short_episode_gif_decodes_with_the_expected_frames() {
     let length = recording.summary.length;
     // 32 states (the reset and 31 steps) into 9 frames, unless it ended in under 8 steps.
     let expected = (length + 1).min(9);
-    if recording.summary.outcome == crate::sim::Outcome::Timeout {
+    if recording.summary.outcome == explorer_model::Outcome::Timeout {
         assert_eq!(expected, 9);
     }
     assert_eq!(recording.frames, expected);

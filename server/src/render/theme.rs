@@ -3,7 +3,7 @@
 //! here and in [`INKS`].
 
 use super::canvas::Color;
-use crate::sim::{HALF_WIDTH, WIDTH};
+use explorer_model::{HALF_WIDTH, WIDTH};
 
 /// Width of a frame, px (Fig. 1).
 pub const FRAME_WIDTH: u32 = 1050;

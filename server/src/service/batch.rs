@@ -6,13 +6,15 @@
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::Arc;
 
+use explorer_model::{AutoReset, ItemStep, SimError};
+use explorer_proto::convert::{
+    from_wire, parse_action_at, parse_packed_actions, reset_result, step_result, ColumnsBuilder,
+    Detail, Row, StepDetail,
+};
 use explorer_proto::v1 as pb;
 
-use super::columns::{ColumnsBuilder, Row};
-use super::convert::{parse_action_at, reset_result_with_detail, step_result_with_detail};
-use super::registry::{OwnedEpisodeGuard, Registry, Slot};
+use super::episode_table::{EpisodeLock, EpisodeTable, TableEntry};
 use super::status::ServiceError;
-use crate::sim::{Episode, SimError};
 
 /// The fewest items one chunk steps, so that a hand-off to another thread pays for itself.
 const CHUNK_MIN: usize = 64;
@@ -26,60 +28,6 @@ pub const PARALLEL_MIN: usize = 2 * CHUNK_MIN;
 fn cores() -> usize {
     static CORES: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
     *CORES.get_or_init(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
-}
-
-/// The validated autoreset mode.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum AutoReset {
-    /// Ended episodes are an error.
-    Off,
-    /// Reset right after the step that ends an episode; both reported.
-    SameStep,
-    /// The item after the end resets instead of stepping.
-    NextStep,
-}
-
-impl AutoReset {
-    /// From the wire value.
-    pub fn from_proto(value: i32, field: &str) -> Result<AutoReset, ServiceError> {
-        match pb::AutoReset::try_from(value) {
-            Ok(pb::AutoReset::Off) => Ok(AutoReset::Off),
-            Ok(pb::AutoReset::SameStep) => Ok(AutoReset::SameStep),
-            Ok(pb::AutoReset::NextStep) => Ok(AutoReset::NextStep),
-            Err(_) => Err(ServiceError::invalid(
-                field,
-                format!("is {value}: allowed AUTO_RESET_OFF (0), AUTO_RESET_SAME_STEP (1) or AUTO_RESET_NEXT_STEP (2)"),
-            )),
-        }
-    }
-}
-
-/// The validated result detail.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Detail {
-    /// One message per item with every field.
-    Full,
-    /// One message per item, lean.
-    Vector,
-    /// No per-item messages: one row per item in [`pb::BatchColumns`].
-    Columns,
-}
-
-impl Detail {
-    /// From the wire value.
-    pub fn from_proto(value: i32, field: &str) -> Result<Detail, ServiceError> {
-        match pb::ResultDetail::try_from(value) {
-            Ok(pb::ResultDetail::Full) => Ok(Detail::Full),
-            Ok(pb::ResultDetail::Vector) => Ok(Detail::Vector),
-            Ok(pb::ResultDetail::Columns) => Ok(Detail::Columns),
-            Err(_) => Err(ServiceError::invalid(
-                field,
-                format!(
-                    "is {value}: allowed RESULT_DETAIL_FULL (0), RESULT_DETAIL_VECTOR (1) or RESULT_DETAIL_COLUMNS (2)"
-                ),
-            )),
-        }
-    }
 }
 
 /// The form a StepBatchRequest gives its items in, which names their fields in errors.
@@ -112,7 +60,7 @@ impl Form {
 /// A batch whose ids and actions have been checked.
 #[derive(Debug)]
 pub(super) struct Batch {
-    items: Vec<(String, Arc<Slot>, [f64; 2])>,
+    items: Vec<(String, Arc<TableEntry>, [f64; 2])>,
     mode: AutoReset,
     detail: Detail,
     form: Form,
@@ -125,7 +73,7 @@ impl Batch {
     /// form (`items`, or the packed `episode_ids` and `actions`). `prefix` is the path of the
     /// request in its message (empty for StepBatch, `step_batch.` in a stream).
     pub(super) fn validate(
-        registry: &Registry,
+        table: &EpisodeTable,
         request: pb::StepBatchRequest,
         max_batch: usize,
         prefix: &str,
@@ -152,10 +100,14 @@ impl Batch {
                 cap: max_batch,
             });
         }
-        let mode = AutoReset::from_proto(request.auto_reset, &format!("{prefix}auto_reset"))?;
-        let detail = Detail::from_proto(request.detail, &format!("{prefix}detail"))?;
+        let mode = from_wire::<pb::AutoReset>(request.auto_reset, format!("{prefix}auto_reset"))?;
+        let detail = from_wire::<pb::ResultDetail>(request.detail, format!("{prefix}detail"))?;
         let (ids, actions) = if form == Form::Packed {
-            let actions = packed_actions(&request.actions, request.episode_ids.len(), prefix)?;
+            let actions = parse_packed_actions(
+                &request.actions,
+                request.episode_ids.len(),
+                &format!("{prefix}actions"),
+            )?;
             (request.episode_ids, actions)
         } else {
             let actions = request
@@ -173,15 +125,15 @@ impl Batch {
                 .collect();
             (ids, actions)
         };
-        let slots = registry.get_many(ids.iter().map(String::as_str), |i| {
+        let entries = table.get_many(ids.iter().map(String::as_str), |i| {
             format!("{prefix}{}", form.id(i))
         })?;
         // Lock order (by episode number) also finds repeated episodes: they sort next to
         // each other, the first occurrence first.
         let mut order: Vec<usize> = (0..len).collect();
-        order.sort_unstable_by_key(|&i| (slots[i].number(), i));
+        order.sort_unstable_by_key(|&i| (entries[i].number(), i));
         for pair in order.windows(2) {
-            if slots[pair[0]].number() == slots[pair[1]].number() {
+            if entries[pair[0]].number() == entries[pair[1]].number() {
                 let (first, i) = (pair[0], pair[1]);
                 return Err(ServiceError::invalid(
                     format!("{prefix}{}", form.id(i)),
@@ -194,9 +146,9 @@ impl Batch {
         }
         let items = ids
             .into_iter()
-            .zip(slots)
+            .zip(entries)
             .zip(actions)
-            .map(|((id, slot), action)| (id, slot, action))
+            .map(|((id, entry), action)| (id, entry, action))
             .collect();
         Ok(Batch {
             items,
@@ -212,25 +164,20 @@ impl Batch {
         self.items.len()
     }
 
-    /// Locks every episode in id order and checks that each may step: the all-or-nothing
-    /// point. Nothing has been stepped when this fails.
+    /// Locks every episode in id order and admits each under the autoreset rule: the
+    /// all-or-nothing point. Nothing has been stepped when this fails.
     fn lock(&self, prefix: &str) -> Result<Vec<Work>, ServiceError> {
         let mut work = Vec::with_capacity(self.items.len());
         for &i in &self.order {
-            let (_, slot, action) = &self.items[i];
-            let episode = slot.lock_owned();
-            if self.mode != AutoReset::NextStep {
-                if let Some(outcome) = episode.outcome() {
-                    return Err(ServiceError::sim(
-                        SimError::EpisodeEnded { outcome },
-                        format!("{prefix}{}", self.form.item(i)),
-                    ));
-                }
-            }
+            let (_, entry, action) = &self.items[i];
+            let served = entry.lock();
+            self.mode.admit(served.episode()).map_err(|error| {
+                ServiceError::sim(error, format!("{prefix}{}", self.form.item(i)))
+            })?;
             work.push(Work {
                 index: i,
                 action: *action,
-                episode,
+                served,
             });
         }
         Ok(work)
@@ -239,7 +186,7 @@ impl Batch {
     /// The reply (in request order), and the number of environment steps taken.
     fn finish(
         self,
-        registry: &Registry,
+        table: &EpisodeTable,
         prefix: &str,
         outcomes: Vec<Outcome>,
     ) -> Result<(pb::StepBatchResponse, u64), ServiceError> {
@@ -250,28 +197,17 @@ impl Batch {
         let mut steps = 0;
         let mut failure = None;
         for (k, (i, outcome)) in outcomes.iter().enumerate() {
-            let (id, slot, _) = &items[*i];
             at[*i] = k;
             match outcome {
-                Ok(Ok(reply)) => {
-                    if reply.stepped() {
-                        slot.add_steps(1);
-                        steps += 1;
-                    }
-                }
+                Ok(Ok(reply)) => steps += u64::from(reply.stepped()),
                 Ok(Err(e)) => {
                     failure = Some(ServiceError::sim(
                         e.clone(),
                         format!("{prefix}{}", self.form.item(*i)),
                     ))
                 }
-                Err(_) => {
-                    // A model bug: the episode's state is unknown, so it is dropped.
-                    let _ = registry.remove(id, "episode_id");
-                    failure = Some(ServiceError::Internal(format!(
-                        "the model panicked on episode {id}; the episode was dropped"
-                    )));
-                }
+                // A model bug: the episode's state is unknown, so it is dropped.
+                Err(_) => failure = Some(table.drop_panicked(items[*i].1.number())),
             }
         }
         if let Some(e) = failure {
@@ -312,35 +248,6 @@ impl Batch {
     }
 }
 
-/// The actions of the packed form: `values` must hold 2 per id, each finite.
-fn packed_actions(values: &[f64], ids: usize, prefix: &str) -> Result<Vec<[f64; 2]>, ServiceError> {
-    if values.len() != 2 * ids {
-        return Err(ServiceError::invalid(
-            format!("{prefix}actions"),
-            format!(
-                "has {} values: allowed exactly 2 per entry of episode_ids (2 × {ids} = {}), each a finite number in [-1, 1] (out-of-range values are clipped)",
-                values.len(),
-                2 * ids
-            ),
-        ));
-    }
-    if let Some(k) = values.iter().position(|v| !v.is_finite()) {
-        return Err(ServiceError::invalid(
-            format!("{prefix}actions[{k}]"),
-            format!(
-                "is {}: allowed a finite number (clipped to [-1, 1]); it is element {} of the action of episode_ids[{}]",
-                values[k],
-                k % 2,
-                k / 2
-            ),
-        ));
-    }
-    Ok(values
-        .chunks_exact(2)
-        .map(|pair| [pair[0], pair[1]])
-        .collect())
-}
-
 /// The reply of `RESULT_DETAIL_COLUMNS` from the items' rows, in request order.
 fn columns_response<'a>(
     replies: impl Iterator<Item = &'a Reply>,
@@ -374,8 +281,8 @@ fn columns_response<'a>(
     }
 }
 
-/// What stepping one item gave, in the form its batch's detail asks for (converted on the
-/// thread that stepped it).
+/// What stepping one item gave, encoded as its batch's detail asks (on the thread that
+/// stepped it).
 #[derive(Debug)]
 enum Reply {
     /// `RESULT_DETAIL_FULL` or `_VECTOR`: the step's result (absent for a next-step reset) and
@@ -398,73 +305,71 @@ impl Reply {
             Reply::Rows { stepped, .. } => *stepped,
         }
     }
+
+    /// Encodes what one item did, read from the item and its episode's state after it.
+    fn encode(item: &ItemStep, episode: &explorer_model::Episode, detail: Detail) -> Reply {
+        let step_detail = match detail {
+            Detail::Full => StepDetail::Full,
+            Detail::Vector | Detail::Columns => StepDetail::Lean,
+        };
+        match (item, detail) {
+            (ItemStep::Reset, Detail::Columns) => Reply::Rows {
+                row: Row::reset(episode),
+                stepped: false,
+                reset: None,
+            },
+            (ItemStep::Reset, _) => {
+                Reply::Messages(Box::new((None, Some(reset_result(episode, step_detail)))))
+            }
+            (
+                ItemStep::Stepped {
+                    result,
+                    seed,
+                    reset,
+                },
+                Detail::Columns,
+            ) => Reply::Rows {
+                row: Row::step(result, *seed),
+                stepped: true,
+                reset: reset.then(|| Box::new(Row::reset(episode))),
+            },
+            (
+                ItemStep::Stepped {
+                    result,
+                    seed,
+                    reset,
+                },
+                _,
+            ) => Reply::Messages(Box::new((
+                Some(step_result(result, *seed, step_detail)),
+                reset.then(|| reset_result(episode, step_detail)),
+            ))),
+        }
+    }
 }
 
 /// One item ready to step: its index in the request, its action, and its locked episode.
-/// The guard is owned and `Send`, so the item can be stepped on any thread.
+/// The lock is owned and `Send`, so the item can be stepped on any thread.
 struct Work {
     index: usize,
     action: [f64; 2],
-    episode: OwnedEpisodeGuard,
+    served: EpisodeLock,
 }
 
 /// What stepping one item gave: its index, and the step's result or the panic it raised.
 type Outcome = (usize, std::thread::Result<Result<Reply, SimError>>);
 
-/// Steps `work` on this thread; each guard is released as soon as its item is done.
+/// Steps `work` on this thread; each lock is released as soon as its item is done.
 fn step_all(work: Vec<Work>, mode: AutoReset, detail: Detail) -> Vec<Outcome> {
     work.into_iter()
         .map(|mut w| {
             let outcome = catch_unwind(AssertUnwindSafe(|| {
-                step_item(&mut w.episode, w.action, mode, detail)
+                let item = w.served.batch_item(w.action, mode)?;
+                Ok(Reply::encode(&item, w.served.episode(), detail))
             }));
-            if outcome.is_err() {
-                w.episode.discard();
-            }
             (w.index, outcome)
         })
         .collect()
-}
-
-/// One item: a step (with same-step autoreset) or a next-step reset.
-fn step_item(
-    episode: &mut Episode,
-    action: [f64; 2],
-    mode: AutoReset,
-    detail: Detail,
-) -> Result<Reply, SimError> {
-    let full = detail == Detail::Full;
-    if mode == AutoReset::NextStep && episode.outcome().is_some() {
-        episode.reset(None);
-        return Ok(match detail {
-            Detail::Columns => Reply::Rows {
-                row: Row::reset(episode),
-                stepped: false,
-                reset: None,
-            },
-            _ => Reply::Messages(Box::new((
-                None,
-                Some(reset_result_with_detail(episode, full)),
-            ))),
-        });
-    }
-    let r = episode.step(action)?;
-    let seed = episode.seed();
-    let reset = mode == AutoReset::SameStep && r.info.outcome.is_some();
-    if reset {
-        episode.reset(None);
-    }
-    Ok(match detail {
-        Detail::Columns => Reply::Rows {
-            row: Row::step(&r, seed),
-            stepped: true,
-            reset: reset.then(|| Box::new(Row::reset(episode))),
-        },
-        _ => Reply::Messages(Box::new((
-            Some(step_result_with_detail(&r, seed, full)),
-            reset.then(|| reset_result_with_detail(episode, full)),
-        ))),
-    })
 }
 
 /// Validates and runs a batch. A short one is locked and stepped right here; a long one is
@@ -473,39 +378,37 @@ fn step_item(
 /// transport; a work-stealing pool's spinning, or a thread spawned per call, measurably cost
 /// more here).
 pub async fn step_batch(
-    registry: Arc<Registry>,
+    table: Arc<EpisodeTable>,
     request: pb::StepBatchRequest,
     max_batch: usize,
     prefix: &'static str,
 ) -> Result<(pb::StepBatchResponse, u64), ServiceError> {
-    let batch = Batch::validate(&registry, request, max_batch, prefix)?;
+    let batch = Batch::validate(&table, request, max_batch, prefix)?;
     let (mode, detail) = (batch.mode, batch.detail);
-    let (response, steps) = if batch.len() < PARALLEL_MIN {
+    if batch.len() < PARALLEL_MIN {
         let work = batch.lock(prefix)?;
         let outcomes = step_all(work, mode, detail);
-        batch.finish(&registry, prefix, outcomes)?
-    } else {
-        let runtime = tokio::runtime::Handle::current();
-        tokio::task::spawn_blocking(move || {
-            let lost = || ServiceError::Internal("a batch worker stopped without an answer".into());
-            let mut work = batch.lock(prefix)?;
-            let chunks = cores().min(work.len() / CHUNK_MIN).max(1);
-            let size = work.len().div_ceil(chunks);
-            // This thread steps the first chunk; each other chunk goes to another thread of
-            // the pool.
-            let mut helpers = Vec::with_capacity(chunks);
-            while work.len() > size {
-                let chunk = work.split_off(work.len() - size.min(work.len() - size));
-                helpers.push(runtime.spawn_blocking(move || step_all(chunk, mode, detail)));
-            }
-            let mut outcomes = step_all(work, mode, detail);
-            for helper in helpers {
-                outcomes.extend(runtime.block_on(helper).map_err(|_| lost())?);
-            }
-            batch.finish(&registry, prefix, outcomes)
-        })
-        .await
-        .map_err(|_| ServiceError::Internal("a batch worker stopped without an answer".into()))??
-    };
-    Ok((response, steps))
+        return batch.finish(&table, prefix, outcomes);
+    }
+    let runtime = tokio::runtime::Handle::current();
+    let lost = || ServiceError::Internal("a batch worker stopped without an answer".into());
+    tokio::task::spawn_blocking(move || {
+        let mut work = batch.lock(prefix)?;
+        let chunks = cores().min(work.len() / CHUNK_MIN).max(1);
+        let size = work.len().div_ceil(chunks);
+        // This thread steps the first chunk; each other chunk goes to another thread of
+        // the pool.
+        let mut helpers = Vec::with_capacity(chunks);
+        while work.len() > size {
+            let chunk = work.split_off(work.len() - size.min(work.len() - size));
+            helpers.push(runtime.spawn_blocking(move || step_all(chunk, mode, detail)));
+        }
+        let mut outcomes = step_all(work, mode, detail);
+        for helper in helpers {
+            outcomes.extend(runtime.block_on(helper).map_err(|_| lost())?);
+        }
+        batch.finish(&table, prefix, outcomes)
+    })
+    .await
+    .map_err(|_| lost())?
 }

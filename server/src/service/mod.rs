@@ -1,35 +1,37 @@
-//! The gRPC layer: `explorer.v1` over tonic. It converts at its edge and calls the model in
-//! [`crate::sim`], which knows nothing of it.
+//! The gRPC layer: `explorer.v1` over tonic, a thin edge over the model (`explorer_model`).
+//! Requests are decoded and replies encoded by `explorer_proto::convert`; the model does the
+//! rest. Nothing here imports back from a module that imports it.
 //!
-//! - `explorer`: the service and its thin handlers.
-//! - `convert`: requests into model inputs (`TryFrom`), model outputs into messages.
+//! - `explorer`: the tonic service, one thin handler per method.
+//! - `state`: the state every call shares, and the operations the handlers and the stream
+//!   call (the one place where steps are counted).
+//! - `episode_table`: the episodes held (ids, cap, per-episode locks, idle eviction), each a
+//!   [`ServedEpisode`] whose changes go to its `display_trail`.
+//! - `batch`, `stream`: StepBatch across cores; the bidirectional stream.
 //! - `status`: the one mapping of every failure to its gRPC status.
-//! - `registry`: the episode table (ids, cap, per-episode locks, idle eviction).
-//! - `batch`, `columns` and `stream`: StepBatch across cores, its column-wise reply; the
-//!   bidirectional stream.
-//! - `spec`: observation and action specs and their hash.
-//! - `auth`, `metrics`, `oversize`, `server`: bearer tokens, Prometheus, the status of
-//!   oversized messages, and the assembled server.
+//! - `auth`, `prom_metrics`, `oversize`, `server`: bearer tokens, Prometheus, the status of
+//!   oversized messages, and the assembled server ([`Service`]).
 
 mod auth;
 mod batch;
-mod columns;
-mod convert;
+mod display_trail;
+mod episode_table;
 mod explorer;
-mod metrics;
 mod oversize;
-mod registry;
+mod prom_metrics;
 mod server;
-mod spec;
+mod state;
 mod status;
 mod stream;
 
 pub use auth::BearerAuth;
-pub use batch::{AutoReset, PARALLEL_MIN};
-pub use convert::{parse_action, EpisodeRequest, ACTION_LEN};
-pub use explorer::{ExplorerService, Limits, Shared};
-pub use metrics::{code_name, Metrics, METHODS};
-pub use registry::{EpisodeGuard, Listed, Registry, Slot, TRAIL_CAP};
-pub use server::{run, run_with_web, shutdown_signal, ServeError, ServerConfig, TlsPem};
-pub use spec::{action_spec, observation_spec, spec_hash, Specs};
+pub use batch::PARALLEL_MIN;
+pub use display_trail::{DisplayTrail, TRAIL_CAP};
+pub use episode_table::{
+    EpisodeLock, EpisodeSummary, EpisodeTable, Listed, ServedEpisode, TableEntry,
+};
+pub use explorer::ExplorerService;
+pub use prom_metrics::{code_name, PromMetrics, METHODS};
+pub use server::{run, shutdown_signal, ServeError, ServerConfig, Service, TlsPem};
+pub use state::{Limits, ServiceState};
 pub use status::ServiceError;

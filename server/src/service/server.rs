@@ -15,9 +15,11 @@ use tonic::transport::server::TcpIncoming;
 use tonic::transport::{Identity, Server, ServerTlsConfig};
 
 use super::auth::BearerAuth;
-use super::explorer::{ExplorerService, Limits, Shared};
-use super::metrics::{serve_metrics, Metrics};
+use super::episode_table::EpisodeTable;
+use super::explorer::ExplorerService;
 use super::oversize::resource_exhausted_when_too_large;
+use super::prom_metrics::{serve_metrics, PromMetrics};
+use super::state::{Limits, ServiceState};
 use super::stream::drained;
 
 /// PEM-encoded certificate chain and private key for TLS.
@@ -48,18 +50,20 @@ pub struct ServerConfig {
     pub drain_timeout: Duration,
 }
 
+impl ServerConfig {
+    /// The default drain timeout, seconds.
+    pub const DEFAULT_DRAIN_TIMEOUT_SECONDS: f64 = 10.0;
+}
+
 impl Default for ServerConfig {
+    /// The configuration of `explorer-server serve` without flags (its flags take their
+    /// defaults from here).
     fn default() -> Self {
         ServerConfig {
-            limits: Limits {
-                max_episodes: 1024,
-                max_batch: 1024,
-                idle_timeout: Some(Duration::from_secs(600)),
-                max_message_bytes: 4 << 20,
-            },
+            limits: Limits::DEFAULT,
             tls: None,
             auth_token: None,
-            drain_timeout: Duration::from_secs(10),
+            drain_timeout: Duration::from_secs_f64(ServerConfig::DEFAULT_DRAIN_TIMEOUT_SECONDS),
         }
     }
 }
@@ -78,44 +82,105 @@ pub enum ServeError {
     Io(#[from] std::io::Error),
 }
 
-/// Serves on `listener` (and metrics on `metrics_listener`) until `shutdown` completes, then
-/// drains: health turns NOT_SERVING, streams end with UNAVAILABLE, no new connection is
-/// accepted, and open calls get up to `drain_timeout` to finish.
+/// A configured server that has not started serving: its state exists, so that other
+/// front ends (the web view) can be composed beside it before it runs.
+#[derive(Debug)]
+pub struct Service {
+    config: ServerConfig,
+    state: Arc<ServiceState>,
+    metrics: Arc<PromMetrics>,
+    drain: watch::Sender<bool>,
+}
+
+impl Service {
+    /// The service of `config`, with no episode yet.
+    pub fn new(config: ServerConfig) -> Service {
+        let metrics = Arc::new(PromMetrics::new());
+        let (drain, draining) = watch::channel(false);
+        let mut extra = Vec::new();
+        if config.auth_token.is_some() {
+            extra.push("auth");
+        }
+        if config.tls.is_some() {
+            extra.push("tls");
+        }
+        let state = Arc::new(ServiceState::new(
+            config.limits,
+            Arc::clone(&metrics),
+            draining,
+            extra,
+        ));
+        Service {
+            config,
+            state,
+            metrics,
+            drain,
+        }
+    }
+
+    /// The episodes it will serve.
+    pub fn table(&self) -> Arc<EpisodeTable> {
+        Arc::clone(&self.state.table)
+    }
+
+    /// Becomes true when the server starts to drain.
+    pub fn draining(&self) -> watch::Receiver<bool> {
+        self.drain.subscribe()
+    }
+
+    /// Serves on `listener` (and metrics on `metrics_listener`) until `shutdown` completes,
+    /// then drains: health turns NOT_SERVING, streams end with UNAVAILABLE, no new connection
+    /// is accepted, and open calls get up to the drain timeout to finish.
+    pub async fn run(
+        self,
+        listener: TcpListener,
+        metrics_listener: Option<TcpListener>,
+        shutdown: impl Future<Output = ()> + Send + 'static,
+    ) -> Result<(), ServeError> {
+        let Service {
+            config,
+            state,
+            metrics,
+            drain,
+        } = self;
+        serve(
+            config,
+            state,
+            metrics,
+            drain,
+            listener,
+            metrics_listener,
+            shutdown,
+        )
+        .await
+    }
+}
+
+/// Serves `config` on `listener` (and metrics on `metrics_listener`) until `shutdown`
+/// completes, then drains: [`Service::run`] of a new [`Service`].
 pub async fn run(
     config: ServerConfig,
     listener: TcpListener,
     metrics_listener: Option<TcpListener>,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), ServeError> {
-    run_with_web(config, listener, metrics_listener, None, shutdown).await
+    Service::new(config)
+        .run(listener, metrics_listener, shutdown)
+        .await
 }
 
-/// [`run`], and the live web view ([`crate::web`]) on `web_listener` when one is given.
-pub async fn run_with_web(
+async fn serve(
     config: ServerConfig,
+    shared: Arc<ServiceState>,
+    metrics: Arc<PromMetrics>,
+    drain_tx: watch::Sender<bool>,
     listener: TcpListener,
     metrics_listener: Option<TcpListener>,
-    web_listener: Option<TcpListener>,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), ServeError> {
     let addr: SocketAddr = listener.local_addr()?;
-    let metrics = Arc::new(Metrics::new());
-    let (drain_tx, drain_rx) = watch::channel(false);
+    let drain_rx = drain_tx.subscribe();
     let auth = BearerAuth::new(config.auth_token.clone());
-    let mut extra = Vec::new();
-    if auth.enabled() {
-        extra.push("auth");
-    }
-    if config.tls.is_some() {
-        extra.push("tls");
-    }
-    let shared = Arc::new(Shared::new(
-        config.limits,
-        Arc::clone(&metrics),
-        drain_rx.clone(),
-        extra,
-    ));
-
     let (health, health_service) = tonic_health::server::health_reporter();
     health
         .set_serving::<pb::explorer_server::ExplorerServer<ExplorerService>>()
@@ -172,17 +237,6 @@ pub async fn run_with_web(
         tracing::info!(%metrics_addr, "metrics on http://{metrics_addr}/metrics");
     }
 
-    if let Some(listener) = web_listener {
-        let web_addr = listener.local_addr()?;
-        let shared = Arc::clone(&shared);
-        tokio::spawn(async move {
-            if let Err(e) = crate::web::serve_web(listener, shared).await {
-                tracing::error!(error = %e, "web view failed");
-            }
-        });
-        tracing::info!(%web_addr, "web view on http://{web_addr}/");
-    }
-
     let signal = {
         let health = health.clone();
         async move {
@@ -212,12 +266,16 @@ pub async fn run_with_web(
             tracing::warn!(timeout = ?config.drain_timeout, "drain timed out; closing the remaining connections");
         }
     }
-    tracing::info!(episodes = shared.registry.len(), "server stopped");
+    tracing::info!(episodes = shared.table.len(), "server stopped");
     Ok(())
 }
 
 /// Evicts episodes idle for `timeout`, checking a few times per timeout, until the drain.
-async fn evict_idle(shared: Arc<Shared>, timeout: Duration, mut draining: watch::Receiver<bool>) {
+async fn evict_idle(
+    shared: Arc<ServiceState>,
+    timeout: Duration,
+    mut draining: watch::Receiver<bool>,
+) {
     let period = (timeout / 4).clamp(Duration::from_millis(10), Duration::from_secs(1));
     let mut tick = tokio::time::interval(period);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
@@ -226,10 +284,10 @@ async fn evict_idle(shared: Arc<Shared>, timeout: Duration, mut draining: watch:
             _ = tick.tick() => {}
             () = drained(&mut draining) => return,
         }
-        let evicted = shared.registry.evict_idle(timeout);
+        let evicted = shared.table.evict_idle(timeout);
         if !evicted.is_empty() {
             shared.metrics.record_evicted(evicted.len());
-            shared.metrics.set_active(shared.registry.len());
+            shared.metrics.set_active(shared.table.len());
             for id in &evicted {
                 tracing::info!(episode_id = %id, ?timeout, "episode evicted after being idle");
             }

@@ -3,11 +3,12 @@
 //! field it concerns, and `From<ServiceError> for Status` picks the code, the message and the
 //! google.rpc.BadRequest details. Streams carry the same error as an `explorer.v1.Error`.
 
+use explorer_proto::convert::WireError;
 use explorer_proto::v1 as pb;
 use tonic::{Code, Status};
 use tonic_types::{ErrorDetails, StatusExt};
 
-use crate::sim::SimError;
+use explorer_model::SimError;
 
 /// Everything a call can fail with.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -151,6 +152,17 @@ impl ServiceError {
     }
 }
 
+impl From<WireError> for ServiceError {
+    fn from(e: WireError) -> ServiceError {
+        match e {
+            WireError::Invalid { field, description } => {
+                ServiceError::InvalidArgument { field, description }
+            }
+            WireError::Model { error, field } => ServiceError::Sim { error, field },
+        }
+    }
+}
+
 /// The protocol's name of a model parameter: nested body fields are flattened
 /// (`ucav_body.radius` → `ucav_body_radius`), as in `explorer.v1.Parameters`.
 fn param_field_name(model_field: &str) -> String {
@@ -175,7 +187,7 @@ impl From<ServiceError> for Status {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::Outcome;
+    use explorer_model::Outcome;
 
     #[test]
     fn parameter_errors_name_the_protocol_field() {

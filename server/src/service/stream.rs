@@ -5,6 +5,7 @@
 //! when the client closes its side, on a transport error, or with UNAVAILABLE when the
 //! server drains.
 
+use std::pin::Pin;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -13,22 +14,31 @@ use pb::stream_steps_request::Request as In;
 use pb::stream_steps_response::Response as Out;
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
-use tonic::Streaming;
+use tokio_stream::Stream;
+use tonic::{Status, Streaming};
 use tracing::Instrument;
 
-use super::batch::step_batch;
-use super::explorer::{Shared, StepStream};
 use super::oversize::rewrite_status;
+use super::state::ServiceState;
 use super::status::ServiceError;
 
 /// Replies buffered per stream before the server stops reading requests (back-pressure for a
 /// client that sends without reading).
 const REPLY_BUFFER: usize = 64;
 
+/// The method the stream's calls and steps are labelled with in the metrics.
+const METHOD: &str = "StreamSteps";
+
+/// The reply stream of StreamSteps.
+pub type StepStream = Pin<Box<dyn Stream<Item = Result<pb::StreamStepsResponse, Status>> + Send>>;
+
 /// Starts the task that serves one stream and returns its replies.
-pub fn serve(shared: Arc<Shared>, mut requests: Streaming<pb::StreamStepsRequest>) -> StepStream {
+pub fn serve(
+    state: Arc<ServiceState>,
+    mut requests: Streaming<pb::StreamStepsRequest>,
+) -> StepStream {
     let (tx, rx) = mpsc::channel(REPLY_BUFFER);
-    let mut draining = shared.draining.clone();
+    let mut draining = state.draining.clone();
     let span = tracing::debug_span!("stream");
     tokio::spawn(
         async move {
@@ -53,7 +63,7 @@ pub fn serve(shared: Arc<Shared>, mut requests: Streaming<pb::StreamStepsRequest
                         return;
                     }
                 };
-                let reply = answer(&shared, request).await;
+                let reply = answer(&state, request).await;
                 if tx.send(Ok(reply)).await.is_err() {
                     return; // The client went away.
                 }
@@ -71,46 +81,30 @@ pub(super) async fn drained(draining: &mut tokio::sync::watch::Receiver<bool>) {
 }
 
 /// The reply to one request of the stream.
-async fn answer(shared: &Shared, request: pb::StreamStepsRequest) -> pb::StreamStepsResponse {
+async fn answer(state: &ServiceState, request: pb::StreamStepsRequest) -> pb::StreamStepsResponse {
     let start = Instant::now();
     let tag = request.tag;
-    let (result, steps): (Result<Out, ServiceError>, u64) = match request.request {
-        None => (
-            Err(ServiceError::invalid(
-                "request",
-                "is not set: allowed one of step, reset, observe, step_batch",
-            )),
-            0,
-        ),
+    let result: Result<Out, ServiceError> = match request.request {
+        None => Err(ServiceError::invalid(
+            "request",
+            "is not set: allowed one of step, reset, observe, step_batch",
+        )),
         Some(In::Step(r)) => {
             let span = tracing::debug_span!("stream_step", episode_id = %r.episode_id);
-            let result = span.in_scope(|| shared.step(r, "step."));
-            let steps = u64::from(result.is_ok());
-            (result.map(Out::Step), steps)
+            span.in_scope(|| state.step(r, "step.", METHOD))
+                .map(Out::Step)
         }
-        Some(In::Reset(r)) => (shared.reset(r, "reset.").map(Out::Reset), 0),
-        Some(In::Observe(r)) => (shared.observe(r, "observe.").map(Out::Observe), 0),
-        Some(In::StepBatch(r)) => {
-            match step_batch(
-                Arc::clone(&shared.registry),
-                r,
-                shared.limits.max_batch,
-                "step_batch.",
-            )
+        Some(In::Reset(r)) => state.reset(r, "reset.").map(Out::Reset),
+        Some(In::Observe(r)) => state.observe(r, "observe.").map(Out::Observe),
+        Some(In::StepBatch(r)) => state
+            .step_batch(r, "step_batch.", METHOD)
             .await
-            {
-                Ok((response, steps)) => (Ok(Out::StepBatch(response)), steps),
-                Err(e) => (Err(e), 0),
-            }
-        }
+            .map(Out::StepBatch),
     };
     let code = result
         .as_ref()
         .map_or_else(|e| e.code(), |_| tonic::Code::Ok);
-    shared
-        .metrics
-        .record_call("StreamSteps", start.elapsed(), code);
-    shared.metrics.record_steps("StreamSteps", steps);
+    state.metrics.record_call(METHOD, start.elapsed(), code);
     pb::StreamStepsResponse {
         tag,
         response: Some(result.unwrap_or_else(|e| {

@@ -7,7 +7,7 @@
 use serde::Serialize;
 
 use crate::render::{Sample, Scene};
-use crate::service::{EpisodeGuard, Slot};
+use crate::service::{ServedEpisode, TableEntry};
 
 /// One update of the live stream.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -35,7 +35,7 @@ pub struct Watch {
 fn fingerprint(s: Sample) -> u64 {
     let mut h = u64::from(s.step);
     for v in [s.ucav.x, s.ucav.y, s.ucav.h] {
-        h = crate::sim::splitmix64(h ^ v.to_bits());
+        h = explorer_model::splitmix64(h ^ v.to_bits());
     }
     h
 }
@@ -72,12 +72,12 @@ impl Watch {
     }
 
     /// The update for the episode of `slot` now, or `None` when nothing changed since the last.
-    pub fn next(&mut self, slot: &Slot, caption: &str) -> Option<Update> {
+    pub fn next(&mut self, slot: &TableEntry, caption: &str) -> Option<Update> {
         let guard = slot.lock();
         self.next_locked(&guard, caption)
     }
 
-    fn next_locked(&mut self, guard: &EpisodeGuard, caption: &str) -> Option<Update> {
+    fn next_locked(&mut self, guard: &ServedEpisode, caption: &str) -> Option<Update> {
         if self.version == Some(guard.version()) {
             return None;
         }
@@ -98,7 +98,7 @@ impl Watch {
         self.last_bits = None;
         let scene = Scene {
             trail: samples[start..].to_vec(),
-            ..Scene::state(guard, trail.total_return())
+            ..Scene::state(guard.episode(), trail.total_return())
         }
         .with_caption(caption);
         Some(Update {
@@ -111,12 +111,12 @@ impl Watch {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::service::Registry;
-    use crate::sim::{Episode, Params};
+    use crate::service::EpisodeTable;
+    use explorer_model::{Episode, Params};
 
     #[test]
     fn updates_carry_new_samples_only_and_restart_after_a_reset() {
-        let registry = Registry::new(4);
+        let registry = EpisodeTable::new(4);
         let id = registry
             .insert(Episode::new(Params::default(), 9).expect("valid params"))
             .expect("room");
@@ -157,7 +157,7 @@ mod tests {
 
     #[test]
     fn a_reconnecting_page_gets_only_what_is_new() {
-        let registry = Registry::new(4);
+        let registry = EpisodeTable::new(4);
         let id = registry
             .insert(Episode::new(Params::default(), 5).expect("valid params"))
             .expect("room");

@@ -18,7 +18,9 @@ use std::sync::Arc;
 
 use tokio::net::TcpListener;
 
-use crate::service::Shared;
+use tokio::sync::watch;
+
+use crate::service::EpisodeTable;
 
 pub use live::{Update, Watch};
 pub use routes::{router, EVENT_PERIOD};
@@ -26,10 +28,19 @@ pub use routes::{router, EVENT_PERIOD};
 /// The page, as served at `/`.
 pub const INDEX_HTML: &str = include_str!("page/index.html");
 
-/// Serves the web view on `listener` until the server drains.
-pub async fn serve_web(listener: TcpListener, shared: Arc<Shared>) -> std::io::Result<()> {
-    let mut draining = shared.draining.clone();
-    let app = router(shared);
+/// What the web view reads: the server's episodes, and whether the server drains.
+#[derive(Debug, Clone)]
+pub struct WebState {
+    /// The episodes, read without touching them.
+    pub table: Arc<EpisodeTable>,
+    /// Becomes true when the server starts to drain; the view stops with it.
+    pub draining: watch::Receiver<bool>,
+}
+
+/// Serves the web view of `state` on `listener` until the server drains.
+pub async fn serve_web(listener: TcpListener, state: WebState) -> std::io::Result<()> {
+    let mut draining = state.draining.clone();
+    let app = router(Arc::new(state));
     axum::serve(listener, app)
         .with_graceful_shutdown(async move {
             let _ = draining.wait_for(|d| *d).await;

@@ -30,10 +30,10 @@ use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
 
 use super::live::{Update, Watch};
+use super::WebState;
 use super::INDEX_HTML;
 use crate::render::Scene;
-use crate::service::Shared;
-use crate::sim::{Outcome, RuleSet};
+use crate::service::{EpisodeSummary, Listed};
 
 /// How often the event stream looks for a change of its episode.
 pub const EVENT_PERIOD: Duration = Duration::from_millis(100);
@@ -58,7 +58,7 @@ fn stream_length(query: Option<&str>) -> Duration {
 }
 
 /// The web view's routes over the server's shared state.
-pub fn router(shared: Arc<Shared>) -> Router {
+pub fn router(shared: Arc<WebState>) -> Router {
     Router::new()
         .route("/", get(index))
         .route("/api/episodes", get(episodes))
@@ -121,52 +121,27 @@ async fn index() -> Response {
     ([(CONTENT_TYPE, "text/html; charset=utf-8")], INDEX_HTML).into_response()
 }
 
-/// One line of `/api/episodes`.
-#[derive(Debug, Serialize)]
-struct EpisodeEntry {
-    id: String,
-    step: u32,
-    step_limit: u32,
-    tau: f64,
-    outcome: Option<Outcome>,
-    rules: RuleSet,
-    total_steps: u64,
-    idle_seconds: f64,
-}
-
-async fn episodes(State(shared): State<Arc<Shared>>) -> Result<Response, WebError> {
-    let list: Vec<EpisodeEntry> = shared
-        .registry
+async fn episodes(State(shared): State<Arc<WebState>>) -> Result<Response, WebError> {
+    let list: Vec<EpisodeSummary> = shared
+        .table
         .list()
         .into_iter()
-        .map(|listed| {
-            let ep = listed.slot.lock();
-            EpisodeEntry {
-                step: ep.steps(),
-                step_limit: ep.params().step_limit,
-                tau: ep.params().tau,
-                outcome: ep.outcome(),
-                rules: ep.params().rules,
-                total_steps: listed.total_steps,
-                idle_seconds: listed.idle.as_secs_f64(),
-                id: listed.id,
-            }
-        })
+        .map(Listed::summary)
         .collect();
     json(&list)
 }
 
 async fn scene(
-    State(shared): State<Arc<Shared>>,
+    State(shared): State<Arc<WebState>>,
     Path(id): Path<String>,
 ) -> Result<Response, WebError> {
     let slot = shared
-        .registry
+        .table
         .peek(&id)
         .ok_or_else(|| WebError::NotFound { id: id.clone() })?;
     let scene = {
-        let guard = slot.lock();
-        Scene::new(&guard, guard.trail()).with_caption(id)
+        let served = slot.lock();
+        Scene::new(served.episode(), served.trail()).with_caption(id)
     };
     json(&scene)
 }
@@ -174,13 +149,13 @@ async fn scene(
 type EventStream = ReceiverStream<Result<Event, Infallible>>;
 
 async fn events(
-    State(shared): State<Arc<Shared>>,
+    State(shared): State<Arc<WebState>>,
     Path(id): Path<String>,
     uri: Uri,
     headers: HeaderMap,
 ) -> Result<Response, WebError> {
     let slot = shared
-        .registry
+        .table
         .peek(&id)
         .ok_or_else(|| WebError::NotFound { id: id.clone() })?;
     let mut watch = headers
@@ -202,7 +177,7 @@ async fn events(
                 () = tokio::time::sleep_until(end) => return,
             }
             let held = shared
-                .registry
+                .table
                 .peek(&id)
                 .is_some_and(|now| Arc::ptr_eq(&now, &slot));
             if !held {

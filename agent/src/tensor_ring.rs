@@ -1,0 +1,199 @@
+//! A ring of preallocated tensors: the storage under both of the agent's memories (DDPG's
+//! replay of transitions and the belief's stored sequence windows). Each column is one tensor
+//! whose ring dimension (0, or 1 for LSTM states `[layers, N, hidden]`) holds the entries; a
+//! ring index overwrites the oldest entry when full, and a batch is drawn uniformly with
+//! replacement with torch's generator (seed it with `tch::manual_seed`).
+
+use std::collections::HashMap;
+
+use anyhow::{anyhow, Result};
+use tch::{Device, Kind, Tensor};
+
+/// One column: its name in a checkpoint, its tensor and the dimension that indexes entries.
+#[derive(Debug)]
+struct Column {
+    name: &'static str,
+    data: Tensor,
+    dim: i64,
+}
+
+/// The ring.
+#[derive(Debug)]
+pub struct TensorRing {
+    /// The checkpoint names' prefix (`replay`, `seq`).
+    prefix: &'static str,
+    columns: Vec<Column>,
+    capacity: i64,
+    len: i64,
+    next: i64,
+}
+
+impl TensorRing {
+    /// A ring of `capacity` entries; each column is `(name, tensor, ring dimension)`, its
+    /// tensor of size `capacity` along that dimension.
+    pub fn new(
+        prefix: &'static str,
+        capacity: i64,
+        columns: Vec<(&'static str, Tensor, i64)>,
+    ) -> TensorRing {
+        let columns = columns
+            .into_iter()
+            .map(|(name, data, dim)| {
+                assert_eq!(data.size()[dim as usize], capacity, "column `{name}`");
+                Column { name, data, dim }
+            })
+            .collect();
+        TensorRing {
+            prefix,
+            columns,
+            capacity,
+            len: 0,
+            next: 0,
+        }
+    }
+
+    /// Entries stored.
+    pub fn len(&self) -> usize {
+        self.len as usize
+    }
+
+    /// Whether nothing is stored.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// The tensor of column `i` (in the order given to [`TensorRing::new`]).
+    pub fn column(&self, i: usize) -> &Tensor {
+        &self.columns[i].data
+    }
+
+    fn device(&self) -> Device {
+        self.columns[0].data.device()
+    }
+
+    /// Writes `k` new entries, one slice of each of `values` (in column order, each with `k`
+    /// entries along its ring dimension), over the oldest when full.
+    pub fn push(&mut self, values: &[&Tensor]) {
+        assert_eq!(values.len(), self.columns.len(), "one value per column");
+        let k = values[0].size()[self.columns[0].dim as usize];
+        if k == 0 {
+            return;
+        }
+        let idx: Vec<i64> = (0..k).map(|j| (self.next + j) % self.capacity).collect();
+        let idx = Tensor::from_slice(&idx).to_device(self.device());
+        tch::no_grad(|| {
+            for (column, value) in self.columns.iter_mut().zip(values) {
+                let _ = column.data.index_copy_(column.dim, &idx, value);
+            }
+        });
+        self.next = (self.next + k) % self.capacity;
+        self.len = (self.len + k).min(self.capacity);
+    }
+
+    /// `batch` entries drawn uniformly with replacement: one tensor per column.
+    pub fn sample(&self, batch: usize) -> Vec<Tensor> {
+        assert!(self.len > 0, "sample from an empty {} memory", self.prefix);
+        let idx = Tensor::randint(self.len, [batch as i64], (Kind::Int64, Device::Cpu))
+            .to_device(self.device());
+        self.columns
+            .iter()
+            .map(|c| c.data.index_select(c.dim, &idx))
+            .collect()
+    }
+
+    /// Every column and the counters, named `prefix.name`, for a checkpoint.
+    pub fn state(&self) -> Vec<(String, Tensor)> {
+        self.columns
+            .iter()
+            .map(|c| {
+                (
+                    format!("{}.{}", self.prefix, c.name),
+                    c.data.shallow_clone(),
+                )
+            })
+            .chain([(
+                format!("{}.counters", self.prefix),
+                Tensor::from_slice(&[self.len, self.next]),
+            )])
+            .collect()
+    }
+
+    /// Restores [`TensorRing::state`].
+    pub fn load_state(&mut self, named: &HashMap<String, Tensor>) -> Result<()> {
+        for c in &mut self.columns {
+            crate::optim::restore_into(named, &format!("{}.{}", self.prefix, c.name), &mut c.data)?;
+        }
+        let key = format!("{}.counters", self.prefix);
+        let counters = named
+            .get(&key)
+            .ok_or_else(|| anyhow!("`{key}` is missing from the checkpoint"))?;
+        self.len = counters.f_int64_value(&[0])?.clamp(0, self.capacity);
+        self.next = counters.f_int64_value(&[1])?.rem_euclid(self.capacity);
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ring(capacity: i64) -> TensorRing {
+        TensorRing::new(
+            "t",
+            capacity,
+            vec![
+                (
+                    "a",
+                    Tensor::zeros([capacity, 2], (Kind::Float, Device::Cpu)),
+                    0,
+                ),
+                (
+                    "h",
+                    Tensor::zeros([3, capacity, 4], (Kind::Float, Device::Cpu)),
+                    1,
+                ),
+            ],
+        )
+    }
+
+    #[test]
+    fn the_ring_overwrites_the_oldest_and_samples_what_it_holds() {
+        let mut r = ring(3);
+        assert!(r.is_empty());
+        for v in 1..=4 {
+            let a = Tensor::full([1, 2], v as f64, (Kind::Float, Device::Cpu));
+            let h = Tensor::full([3, 1, 4], v as f64, (Kind::Float, Device::Cpu));
+            r.push(&[&a, &h]);
+        }
+        assert_eq!(r.len(), 3);
+        // Entry 4 overwrote entry 1 in slot 0.
+        let a = Vec::<f32>::try_from(r.column(0).select(1, 0)).unwrap();
+        assert_eq!(a, [4.0, 2.0, 3.0]);
+        tch::manual_seed(1);
+        let batch = r.sample(16);
+        assert_eq!(batch[0].size(), [16, 2]);
+        assert_eq!(batch[1].size(), [3, 16, 4]);
+        let drawn = Vec::<f32>::try_from(batch[0].select(1, 0)).unwrap();
+        assert!(
+            drawn.iter().all(|v| [2.0, 3.0, 4.0].contains(v)),
+            "{drawn:?}"
+        );
+    }
+
+    #[test]
+    fn a_checkpoint_round_trip_keeps_entries_and_counters() {
+        let mut r = ring(4);
+        let a = Tensor::ones([2, 2], (Kind::Float, Device::Cpu));
+        let h = Tensor::ones([3, 2, 4], (Kind::Float, Device::Cpu));
+        r.push(&[&a, &h]);
+        let named: HashMap<String, Tensor> = r.state().into_iter().collect();
+        assert!(named.contains_key("t.a") && named.contains_key("t.counters"));
+        let mut back = ring(4);
+        back.load_state(&named).unwrap();
+        assert_eq!(back.len(), 2);
+        assert!(back.column(1).equal(r.column(1)));
+        let mut missing = named;
+        missing.remove("t.counters");
+        assert!(ring(4).load_state(&missing).is_err());
+    }
+}

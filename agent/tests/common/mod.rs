@@ -1,0 +1,78 @@
+//! The agent's tests talk to a real `explorer-server` process, as a user's agent does: the
+//! agent crate depends on the model and the protocol only, never on the server crate.
+
+use std::net::{SocketAddr, TcpListener, TcpStream};
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// A server process on 127.0.0.1, killed when dropped.
+#[derive(Debug)]
+pub struct ServerProcess {
+    /// Where it listens.
+    pub addr: SocketAddr,
+    child: Child,
+}
+
+/// The server binary: `$EXPLORER_SERVER_BIN`, else the workspace's release build, else its
+/// debug build.
+fn binary() -> PathBuf {
+    if let Some(path) = std::env::var_os("EXPLORER_SERVER_BIN") {
+        return PathBuf::from(path);
+    }
+    let target = std::env::var_os("CARGO_TARGET_DIR").map_or_else(
+        || PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target"),
+        PathBuf::from,
+    );
+    let found = ["release", "debug"]
+        .iter()
+        .map(|profile| target.join(profile).join("explorer-server"))
+        .find(|path| path.exists());
+    found.unwrap_or_else(|| {
+        panic!(
+            "no explorer-server binary under {}: build it with `cargo build --release -p explorer-server`, or set EXPLORER_SERVER_BIN",
+            target.display()
+        )
+    })
+}
+
+impl ServerProcess {
+    /// Starts `explorer-server serve` on a free port and waits until it accepts connections
+    /// (at most 30 s; a port taken in between is retried).
+    pub fn start() -> ServerProcess {
+        let binary = binary();
+        for _ in 0..3 {
+            let port = TcpListener::bind("127.0.0.1:0")
+                .and_then(|l| l.local_addr())
+                .expect("a free port")
+                .port();
+            let addr = SocketAddr::from(([127, 0, 0, 1], port));
+            let mut child = Command::new(&binary)
+                .args(["serve", "--addr", &addr.to_string()])
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .spawn()
+                .unwrap_or_else(|e| panic!("cannot start {}: {e}", binary.display()));
+            let deadline = Instant::now() + Duration::from_secs(30);
+            while Instant::now() < deadline {
+                if TcpStream::connect_timeout(&addr, Duration::from_millis(200)).is_ok() {
+                    return ServerProcess { addr, child };
+                }
+                if child.try_wait().ok().flatten().is_some() {
+                    break; // It exited: most likely the port was taken; try another.
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+        panic!("{} did not start listening on 127.0.0.1", binary.display());
+    }
+}
+
+impl Drop for ServerProcess {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
