@@ -12,6 +12,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     tonic_prost_build::configure()
         .build_client(true)
         .build_server(true)
+        // No `connect` helper: it needs tonic's transport, which a client brings itself.
+        .build_transport(false)
+        // prost's codec, with undecodable messages as INVALID_ARGUMENT (src/codec.rs).
+        .codec_path("crate::codec::ExplorerCodec")
         .file_descriptor_set_path(out_dir.join("explorer_v1_descriptor.bin"))
         .compile_with_config(config, &["explorer/v1/explorer.proto"], &["."])?;
     Ok(())

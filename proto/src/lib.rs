@@ -3,6 +3,7 @@
 //! server reflection, and [`convert`]: the one place where the messages meet the model's types
 //! (`explorer_model`). Server, agent and tests all depend on this one crate.
 
+pub mod codec;
 pub mod convert;
 
 /// The `explorer.v1` package.

@@ -2,6 +2,8 @@
 //! `127.0.0.1:0`, connect clients, stop it with a oneshot, and small conveniences for
 //! building requests and reading statuses. The model's own tests live in `server/`.
 
+pub mod raw;
+
 use std::net::SocketAddr;
 use std::time::Duration;
 

@@ -1,7 +1,7 @@
 //! Single-thread throughput of the model: env-steps/s at D0 and D3 under the random policy
 //! (the policy's own cost included, as a user would run it), and the cost of a reset.
 //!
-//! `cargo bench -p explorer-server --bench sim_step` prints one line per figure.
+//! `cargo bench -p explorer-model --bench sim_step` prints one line per figure.
 //! Target: ≥ 2 M steps/s on one core at D0.
 
 use std::hint::black_box;

@@ -8,7 +8,7 @@ use std::time::Duration;
 use clap::Args;
 
 use super::CliError;
-use crate::service::{self, Limits, ServerConfig, Service, TlsPem};
+use crate::service::{self, Limits, ServerConfig, Service, TlsPem, TransportLimits};
 use crate::web::{self, WebState};
 
 /// Raw flags of `serve`.
@@ -43,6 +43,11 @@ pub struct ServeArgs {
     /// absent), e.g. 127.0.0.1:8080. Plain HTTP without authentication: keep it on loopback.
     #[arg(long, env = "EXPLORER_WEB_ADDR")]
     pub web_addr: Option<String>,
+    /// Serve the web view even though --auth-token-file is set. The web view has no
+    /// authentication and shows every episode's true state, so without this flag a server
+    /// with a token refuses to start with --web-addr.
+    #[arg(long, env = "EXPLORER_WEB_WITHOUT_AUTH")]
+    pub web_without_auth: bool,
     /// PEM certificate chain for TLS (rustls); needs --tls-key.
     #[arg(long, env = "EXPLORER_TLS_CERT", requires = "tls_key")]
     pub tls_cert: Option<PathBuf>,
@@ -62,6 +67,20 @@ pub struct ServeArgs {
         value_name = "SECONDS"
     )]
     pub drain_timeout: f64,
+    /// HTTP/2 flow-control window of one stream, bytes: request data a client may send ahead
+    /// of the server's reading ([65535, 2^31 - 1]).
+    #[arg(long, env = "EXPLORER_STREAM_WINDOW_BYTES", default_value_t = TransportLimits::DEFAULT.stream_window_bytes)]
+    pub stream_window_bytes: u32,
+    /// HTTP/2 flow-control window of one connection, over all its streams, bytes (at least
+    /// --stream-window-bytes).
+    #[arg(long, env = "EXPLORER_CONNECTION_WINDOW_BYTES", default_value_t = TransportLimits::DEFAULT.connection_window_bytes)]
+    pub connection_window_bytes: u32,
+    /// Most calls (HTTP/2 streams) open at once on one connection ([1, 10000]).
+    #[arg(long, env = "EXPLORER_MAX_CONCURRENT_STREAMS", default_value_t = TransportLimits::DEFAULT.max_concurrent_streams)]
+    pub max_concurrent_streams: u32,
+    /// Replies of one StreamSteps stream queued for a client that does not read them ([1, 1024]).
+    #[arg(long, env = "EXPLORER_STREAM_QUEUE", default_value_t = TransportLimits::DEFAULT.stream_queue)]
+    pub stream_queue: usize,
 }
 
 /// Validated settings of `serve`.
@@ -95,6 +114,49 @@ fn address(flag: &str, value: &str) -> Result<SocketAddr, CliError> {
         CliError::Flag(format!(
             "{flag}: `{value}` is not an address ({e}): allowed IP:PORT, e.g. 127.0.0.1:50051"
         ))
+    })
+}
+
+/// The transport limits, each in its range.
+fn transport_limits(a: &ServeArgs) -> Result<TransportLimits, CliError> {
+    const MAX_WINDOW: u32 = (1 << 31) - 1;
+    let out_of_range = |flag: &str, value: u64, allowed: String| {
+        Err(CliError::Flag(format!(
+            "{flag}: {value} is out of range: allowed {allowed}"
+        )))
+    };
+    if !(65_535..=MAX_WINDOW).contains(&a.stream_window_bytes) {
+        return out_of_range(
+            "--stream-window-bytes",
+            a.stream_window_bytes.into(),
+            format!("[65535, {MAX_WINDOW}]"),
+        );
+    }
+    if !(a.stream_window_bytes..=MAX_WINDOW).contains(&a.connection_window_bytes) {
+        return out_of_range(
+            "--connection-window-bytes",
+            a.connection_window_bytes.into(),
+            format!(
+                "[--stream-window-bytes = {}, {MAX_WINDOW}]",
+                a.stream_window_bytes
+            ),
+        );
+    }
+    if !(1..=10_000).contains(&a.max_concurrent_streams) {
+        return out_of_range(
+            "--max-concurrent-streams",
+            a.max_concurrent_streams.into(),
+            "[1, 10000]".into(),
+        );
+    }
+    if !(1..=1024).contains(&a.stream_queue) {
+        return out_of_range("--stream-queue", a.stream_queue as u64, "[1, 1024]".into());
+    }
+    Ok(TransportLimits {
+        stream_window_bytes: a.stream_window_bytes,
+        connection_window_bytes: a.connection_window_bytes,
+        max_concurrent_streams: a.max_concurrent_streams,
+        stream_queue: a.stream_queue,
     })
 }
 
@@ -148,6 +210,7 @@ impl TryFrom<ServeArgs> for ServeSettings {
         }
         let idle_timeout = seconds("--idle-timeout", a.idle_timeout, true)?;
         let drain_timeout = seconds("--drain-timeout", a.drain_timeout, false)?.unwrap_or_default();
+        let transport = transport_limits(&a)?;
         let tls = match (&a.tls_cert, &a.tls_key) {
             (Some(cert), Some(key)) => Some(TlsPem {
                 cert: read("--tls-cert", cert)?,
@@ -177,6 +240,11 @@ impl TryFrom<ServeArgs> for ServeSettings {
                 Some(token.to_owned())
             }
         };
+        if web_addr.is_some() && auth_token.is_some() && !a.web_without_auth {
+            return Err(CliError::Flag(
+                "--web-addr with --auth-token-file: the web view has no authentication and shows every episode's true state (the station included) to anyone who reaches it; add --web-without-auth to serve it anyway".into(),
+            ));
+        }
         Ok(ServeSettings {
             addr,
             metrics_addr,
@@ -191,6 +259,7 @@ impl TryFrom<ServeArgs> for ServeSettings {
                 tls,
                 auth_token,
                 drain_timeout,
+                transport,
             },
         })
     }
@@ -209,7 +278,8 @@ pub fn run_serve(settings: ServeSettings) -> Result<(), CliError> {
         .enable_all()
         .build()
         .map_err(|e| CliError::Flag(format!("cannot start the async runtime: {e}")))?;
-    runtime.block_on(async move {
+    let stop = watch_signals(settings.config.drain_timeout)?;
+    let served = runtime.block_on(async move {
         let listener = tokio::net::TcpListener::bind(settings.addr)
             .await
             .map_err(|e| CliError::Flag(format!("--addr {}: {e}", settings.addr)))?;
@@ -253,10 +323,45 @@ pub fn run_serve(settings: ServeSettings) -> Result<(), CliError> {
             tracing::info!(%web_addr, "web view on http://{web_addr}/");
         }
         service
-            .run(listener, metrics, service::shutdown_signal())
+            .run(listener, metrics, async {
+                let _ = stop.await;
+            })
             .await?;
         Ok(())
-    })
+    });
+    // Blocking work still running after the drain (a slow render) is not waited for.
+    runtime.shutdown_timeout(EXIT_GRACE);
+    served
+}
+
+/// How long the process may take to exit after the drain timeout has passed.
+const EXIT_GRACE: Duration = Duration::from_secs(2);
+
+/// Watches for SIGINT and SIGTERM on a thread of its own, with a runtime of its own, so that a
+/// signal is seen however busy the server's threads are. The receiver completes on the first
+/// signal; the process then has the drain timeout and [`EXIT_GRACE`] to end, and is ended
+/// (exit status 1) if it has not.
+fn watch_signals(drain_timeout: Duration) -> Result<tokio::sync::oneshot::Receiver<()>, CliError> {
+    let (tx, rx) = tokio::sync::oneshot::channel();
+    let signals = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| CliError::Flag(format!("cannot start the signal watcher: {e}")))?;
+    std::thread::Builder::new()
+        .name("explorer-signals".into())
+        .spawn(move || {
+            signals.block_on(service::shutdown_signal());
+            let _ = tx.send(());
+            std::thread::sleep(drain_timeout + EXIT_GRACE);
+            eprintln!(
+                "explorer-server: the drain did not end within --drain-timeout {:.1} s and {:.1} s of grace; exiting",
+                drain_timeout.as_secs_f64(),
+                EXIT_GRACE.as_secs_f64()
+            );
+            std::process::exit(1);
+        })
+        .map_err(|e| CliError::Flag(format!("cannot start the signal watcher: {e}")))?;
+    Ok(rx)
 }
 
 #[cfg(test)]
@@ -298,6 +403,24 @@ mod tests {
             (&["--idle-timeout", "NaN"][..], "--idle-timeout"),
             (&["--max-batch", "100000"][..], "--max-batch"),
             (
+                &["--stream-window-bytes", "1000"][..],
+                "--stream-window-bytes",
+            ),
+            (
+                &[
+                    "--stream-window-bytes",
+                    "1048576",
+                    "--connection-window-bytes",
+                    "65535",
+                ][..],
+                "--connection-window-bytes",
+            ),
+            (
+                &["--max-concurrent-streams", "0"][..],
+                "--max-concurrent-streams",
+            ),
+            (&["--stream-queue", "0"][..], "--stream-queue"),
+            (
                 &["--auth-token-file", "/nonexistent/token"][..],
                 "--auth-token-file",
             ),
@@ -323,6 +446,31 @@ mod tests {
         assert_eq!(s.config.auth_token.as_deref(), Some("s3cret"));
         std::fs::write(&path, "\n").unwrap();
         assert!(settings(&["--auth-token-file", path.to_str().unwrap()]).is_err());
+        let _ = std::fs::remove_file(path);
+    }
+
+    #[test]
+    fn a_token_keeps_the_unauthenticated_web_view_off_unless_asked() {
+        let path = std::env::temp_dir().join(format!("explorer-web-token-{}", std::process::id()));
+        std::fs::write(&path, "s3cret").unwrap();
+        let token = path.to_str().unwrap();
+        let e = settings(&["--auth-token-file", token, "--web-addr", "127.0.0.1:8080"])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("--web-without-auth"), "{e}");
+        let s = settings(&[
+            "--auth-token-file",
+            token,
+            "--web-addr",
+            "127.0.0.1:8080",
+            "--web-without-auth",
+        ])
+        .unwrap();
+        assert!(s.web_addr.is_some() && s.config.auth_token.is_some());
+        assert!(
+            settings(&["--web-addr", "127.0.0.1:8080"]).is_ok(),
+            "no token, no flag needed"
+        );
         let _ = std::fs::remove_file(path);
     }
 }

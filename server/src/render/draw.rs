@@ -72,7 +72,7 @@ pub fn polyline(canvas: &mut Canvas, points: &[Point], width: f32, color: Color)
     let segments: Vec<(Point, Point)> = if points.len() == 1 {
         vec![(points[0], points[0])]
     } else {
-        points.windows(2).map(|w| (w[0], w[1])).collect()
+        points.windows(2).flat_map(|w| pieces(w[0], w[1])).collect()
     };
     for (a, b) in segments {
         let seg = reach_box(canvas, [a, b], half).intersect(rect);
@@ -90,6 +90,70 @@ pub fn polyline(canvas: &mut Canvas, points: &[Point], width: f32, color: Color)
     });
 }
 
+/// Segments longer than this are drawn as pieces of at most this length: a piece's pixels
+/// are those of its own bounding box, so a long diagonal costs its length, not the area of
+/// its box. (Shorter segments, every one of an ordinary trail, are drawn whole.)
+const PIECE: f32 = 64.0;
+
+/// The segment `a`–`b` as pieces of at most [`PIECE`] px. Together they cover exactly the
+/// segment, so the coverage of every pixel is the same as the whole segment's.
+fn pieces(a: Point, b: Point) -> impl Iterator<Item = (Point, Point)> {
+    let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+    let len = (dx * dx + dy * dy).sqrt();
+    let n = if len.is_finite() && len > PIECE {
+        // Beyond a canvas's diagonal many times over, the pieces would be off the canvas.
+        (len / PIECE).ceil().min(1.0e4) as u32
+    } else {
+        1
+    };
+    (0..n).map(move |i| {
+        let at = |k: u32| {
+            if k == n {
+                b
+            } else {
+                let t = k as f32 / n as f32;
+                (a.0 + dx * t, a.1 + dy * t)
+            }
+        };
+        (at(i), at(i + 1))
+    })
+}
+
+/// The part of the segment `a`–`b` within `rect` grown by `margin` px (Liang–Barsky), or
+/// `None` when it misses it.
+fn clip_segment(a: Point, b: Point, rect: PixelRect, margin: f32) -> Option<(Point, Point)> {
+    let (x0, y0) = (rect.x as f32 - margin, rect.y as f32 - margin);
+    let (x1, y1) = (
+        (rect.x + rect.width) as f32 + margin,
+        (rect.y + rect.height) as f32 + margin,
+    );
+    let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+    let (mut t0, mut t1) = (0f32, 1f32);
+    for (p, q) in [
+        (-dx, a.0 - x0),
+        (dx, x1 - a.0),
+        (-dy, a.1 - y0),
+        (dy, y1 - a.1),
+    ] {
+        if p == 0.0 {
+            if q < 0.0 {
+                return None;
+            }
+        } else {
+            let r = q / p;
+            if p < 0.0 {
+                t0 = t0.max(r);
+            } else {
+                t1 = t1.min(r);
+            }
+        }
+    }
+    (t0 <= t1 && t0.is_finite() && t1.is_finite()).then_some((
+        (a.0 + t0 * dx, a.1 + t0 * dy),
+        (a.0 + t1 * dx, a.1 + t1 * dy),
+    ))
+}
+
 /// A line from `a` to `b` drawn as dashes of `dash` px separated by gaps of `gap` px.
 pub fn dashed_line(
     canvas: &mut Canvas,
@@ -102,15 +166,42 @@ pub fn dashed_line(
 ) {
     let (dx, dy) = (b.0 - a.0, b.1 - a.1);
     let len = (dx * dx + dy * dy).sqrt();
-    if len == 0.0 {
+    let period = dash + gap;
+    if !(len > 0.0 && len.is_finite() && dash > 0.0 && period.is_finite()) {
         return;
     }
-    let mut s = 0.0;
-    while s < len {
-        let e = (s + dash).min(len);
-        let p = |t: f32| (a.0 + dx * t / len, a.1 + dy * t / len);
-        line(canvas, p(s), p(e), width, color);
-        s += dash + gap;
+    // Only the part on the canvas is dashed: a line that reaches far off it (a track estimate
+    // thousands of kilometres away) costs no more than one across it. Dashes keep their phase.
+    let Some((ca, cb)) = clip_segment(a, b, canvas.clip(), width + period) else {
+        return;
+    };
+    // Positions along the line in f64: far from `a`, f32 could not step by one period.
+    let (dx, dy, len, period) = (
+        f64::from(dx),
+        f64::from(dy),
+        f64::from(len),
+        f64::from(period),
+    );
+    let along = |p: Point| {
+        ((f64::from(p.0) - f64::from(a.0)) * dx + (f64::from(p.1) - f64::from(a.1)) * dy) / len
+    };
+    let (first, last) = (along(ca).max(0.0), along(cb).min(len));
+    let k0 = (first / period).floor();
+    // The clipped part is at most the canvas's diagonal plus margins: a bounded count.
+    let count = ((last - first) / period).ceil().clamp(0.0, 1.0e5) as u32 + 1;
+    let p = |t: f64| {
+        (
+            (f64::from(a.0) + dx * t / len) as f32,
+            (f64::from(a.1) + dy * t / len) as f32,
+        )
+    };
+    for i in 0..count {
+        let s = (k0 + f64::from(i)) * period;
+        if s >= last {
+            break;
+        }
+        let e = (s + f64::from(dash)).min(len);
+        line(canvas, p(s.max(0.0)), p(e), width, color);
     }
 }
 

@@ -141,6 +141,7 @@ fn draw_trails(canvas: &mut Canvas, scene: &Scene) {
     // Runs of equal `tracked`; consecutive runs share their boundary point so that the trail
     // stays connected.
     let trail = &scene.trail;
+    let mut runs = Vec::new();
     let mut start = 0;
     while start + 1 < trail.len() {
         let tracked = trail[start + 1].tracked;
@@ -148,12 +149,39 @@ fn draw_trails(canvas: &mut Canvas, scene: &Scene) {
         while end + 1 < trail.len() && trail[end + 1].tracked == tracked {
             end += 1;
         }
+        runs.push((start, end, tracked));
+        start = end;
+    }
+    // Each run costs about the area of its bounding box. An ordinary trail has a few runs; a
+    // trail whose track flickers on every step across the whole map would have thousands of
+    // canvas-sized ones, so only the newest runs within the budget are drawn.
+    let area = |&(start, end, _): &(usize, usize, bool)| {
+        let (mut x0, mut y0, mut x1, mut y1) = (f32::MAX, f32::MAX, f32::MIN, f32::MIN);
+        for s in &trail[start..=end] {
+            let (x, y) = pixel(s.ucav);
+            (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
+        }
+        f64::from((x1 - x0 + 4.0).clamp(0.0, MAP_SIZE as f32))
+            * f64::from((y1 - y0 + 4.0).clamp(0.0, MAP_SIZE as f32))
+    };
+    let mut spent = 0.0;
+    let first = runs
+        .iter()
+        .rposition(|run| {
+            spent += area(run);
+            spent > TRAIL_PIXEL_BUDGET
+        })
+        .map_or(0, |i| i + 1);
+    for &(start, end, tracked) in &runs[first..] {
         let points: Vec<Point> = trail[start..=end].iter().map(|s| pixel(s.ucav)).collect();
         let color = if tracked { TRAIL_TRACKED } else { UCAV_TRAIL };
         polyline(canvas, &points, 1.6, color);
-        start = end;
     }
 }
+
+/// The most pixels (bounding-box area, summed over the trail's runs) drawn for the UCAV's
+/// trail: 40 map-sized boxes.
+const TRAIL_PIXEL_BUDGET: f64 = 40.0 * (MAP_SIZE as f64) * (MAP_SIZE as f64);
 
 /// The UCAV radar's ρ_max circle, and while it tracks: the estimate, a dashed line to it and
 /// a circle of radius ζ·(estimated distance), the size of the ranging error of docs/model.md Sec. 5.

@@ -14,6 +14,9 @@ use crate::render::TrajectoryRecorder;
 /// reset; the current state is always shown.
 pub const TRAIL_CAP: usize = 1 << 13;
 
+/// Samples allocated for a new episode's trajectory (a D0 episode has 401).
+const TRAIL_ROOM: u32 = 512;
+
 /// The recorded trajectory of one episode, and a count of its changes.
 #[derive(Debug)]
 pub struct DisplayTrail {
@@ -25,10 +28,11 @@ pub struct DisplayTrail {
 impl DisplayTrail {
     /// The trail of a new episode, with its first state recorded.
     pub fn new(episode: &Episode) -> DisplayTrail {
-        // Room for a whole episode up front: a trajectory that grew by doubling would copy
-        // itself and fault in fresh pages as it went. (Pages are only touched as the episode
-        // runs, so a long limit costs address space, not memory.)
-        let room = episode.params().step_limit.min(TRAIL_CAP as u32 - 1);
+        // Room for an ordinary episode up front (a D0 one whole), so that most never copy
+        // their trajectory as it grows; a longer one grows by doubling up to the cap. Not the
+        // cap itself: the allocator touches what it hands out, and a table of episodes with
+        // huge step limits would hold 590 kB each before taking a step.
+        let room = episode.params().step_limit.min(TRAIL_ROOM);
         let mut trail = DisplayTrail {
             trail: TrajectoryRecorder::with_capacity(room),
             version: 0,

@@ -304,7 +304,7 @@ impl EpisodeTable {
         let entry = self
             .parse_id(id)
             .and_then(|n| table.get(&n).cloned())
-            .ok_or_else(|| ServiceError::NotFound { id: id.to_owned() })?;
+            .ok_or_else(|| ServiceError::not_found(id))?;
         entry.last_touch.store(now, Ordering::Relaxed);
         Ok(entry)
     }
@@ -379,7 +379,7 @@ impl EpisodeTable {
         if self.remove_number(entry.number) {
             Ok(())
         } else {
-            Err(ServiceError::NotFound { id: id.to_owned() })
+            Err(ServiceError::not_found(id))
         }
     }
 

@@ -14,6 +14,17 @@ use super::state::ServiceState;
 use super::status::ServiceError;
 use super::stream::{self, StepStream};
 
+/// Runs `work` on the runtime's blocking pool: creating or restoring an episode samples a
+/// spawn or checks a whole snapshot, work whose cost the request decides, so it stays off the
+/// threads that serve every other call (and health).
+async fn off_runtime<T: Send + 'static>(
+    work: impl FnOnce() -> Result<T, ServiceError> + Send + 'static,
+) -> Result<T, ServiceError> {
+    tokio::task::spawn_blocking(work)
+        .await
+        .map_err(|_| ServiceError::Internal("a worker stopped without an answer".into()))?
+}
+
 /// The tonic service.
 #[derive(Debug, Clone)]
 pub struct ExplorerService {
@@ -28,7 +39,7 @@ impl ExplorerService {
 
     /// Runs one call: a span tagged with the episode id, the latency histogram, the error
     /// counter, and the conversion of the error into its status.
-    async fn call<T>(
+    async fn call<T: prost::Message>(
         &self,
         method: &'static str,
         episode_id: &str,
@@ -36,7 +47,10 @@ impl ExplorerService {
     ) -> Result<Response<T>, Status> {
         let span = tracing::debug_span!("rpc", method, episode_id = %episode_id);
         let start = Instant::now();
-        let result = body.instrument(span.clone()).await;
+        let result = body
+            .instrument(span.clone())
+            .await
+            .and_then(|reply| self.state.fits(reply));
         let code = match &result {
             Ok(_) => tonic::Code::Ok,
             Err(e) => e.code(),
@@ -68,10 +82,9 @@ impl pb::explorer_server::Explorer for ExplorerService {
         &self,
         request: Request<pb::CreateEpisodeRequest>,
     ) -> Result<Response<pb::CreateEpisodeResponse>, Status> {
-        self.call("CreateEpisode", "", async {
-            self.state.create(request.into_inner())
-        })
-        .await
+        let (state, r) = (Arc::clone(&self.state), request.into_inner());
+        self.call("CreateEpisode", "", off_runtime(move || state.create(r)))
+            .await
     }
 
     async fn reset(
@@ -146,10 +159,9 @@ impl pb::explorer_server::Explorer for ExplorerService {
         &self,
         request: Request<pb::RestoreRequest>,
     ) -> Result<Response<pb::RestoreResponse>, Status> {
-        self.call("Restore", "", async {
-            self.state.restore(request.into_inner())
-        })
-        .await
+        let (state, r) = (Arc::clone(&self.state), request.into_inner());
+        self.call("Restore", "", off_runtime(move || state.restore(r)))
+            .await
     }
 
     async fn get_state(

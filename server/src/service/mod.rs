@@ -32,6 +32,8 @@ pub use episode_table::{
 };
 pub use explorer::ExplorerService;
 pub use prom_metrics::{code_name, PromMetrics, METHODS};
-pub use server::{run, shutdown_signal, ServeError, ServerConfig, Service, TlsPem};
+pub use server::{
+    run, shutdown_signal, ServeError, ServerConfig, Service, TlsPem, TransportLimits,
+};
 pub use state::{Limits, ServiceState};
 pub use status::ServiceError;

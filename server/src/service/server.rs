@@ -48,6 +48,42 @@ pub struct ServerConfig {
     pub auth_token: Option<String>,
     /// How long the drain waits for open calls and streams before closing them.
     pub drain_timeout: Duration,
+    /// What one connection and one stream may hold.
+    pub transport: TransportLimits,
+}
+
+/// What one connection and one stream may hold, so that a client that sends without reading
+/// (or sends large messages) costs the server a bounded amount of memory: about
+/// `max_concurrent_streams × (stream_window_bytes + stream_queue × reply size)` per
+/// connection, and at most `connection_window_bytes` of unread request data.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TransportLimits {
+    /// HTTP/2 flow-control window of one stream: request bytes a client may send ahead of
+    /// the server's reading.
+    pub stream_window_bytes: u32,
+    /// HTTP/2 flow-control window of one connection, over all its streams.
+    pub connection_window_bytes: u32,
+    /// Most streams (calls) open at once on one connection.
+    pub max_concurrent_streams: u32,
+    /// Replies of one StreamSteps stream queued for a client that does not read them before
+    /// the server stops reading its requests.
+    pub stream_queue: usize,
+}
+
+impl TransportLimits {
+    /// The defaults of `explorer-server serve`.
+    pub const DEFAULT: TransportLimits = TransportLimits {
+        stream_window_bytes: 1 << 20,
+        connection_window_bytes: 4 << 20,
+        max_concurrent_streams: 64,
+        stream_queue: 8,
+    };
+}
+
+impl Default for TransportLimits {
+    fn default() -> Self {
+        TransportLimits::DEFAULT
+    }
 }
 
 impl ServerConfig {
@@ -64,6 +100,7 @@ impl Default for ServerConfig {
             tls: None,
             auth_token: None,
             drain_timeout: Duration::from_secs_f64(ServerConfig::DEFAULT_DRAIN_TIMEOUT_SECONDS),
+            transport: TransportLimits::DEFAULT,
         }
     }
 }
@@ -106,6 +143,7 @@ impl Service {
         }
         let state = Arc::new(ServiceState::new(
             config.limits,
+            config.transport.stream_queue,
             Arc::clone(&metrics),
             draining,
             extra,
@@ -201,13 +239,14 @@ async fn serve(
             .max_decoding_message_size(max)
             .max_encoding_message_size(max);
 
-    // Windows well above HTTP/2's 64 KiB default, so that a large batch and its reply travel
-    // without waiting for WINDOW_UPDATE round trips.
-    let window = u32::try_from(max.max(1 << 20)).unwrap_or(u32::MAX);
+    // Windows above HTTP/2's 64 KiB default, so that a large batch travels without waiting
+    // for WINDOW_UPDATE round trips, and bounded, so that unread requests cost bounded memory.
+    let transport = config.transport;
     let mut builder = Server::builder()
         .tcp_nodelay(true)
-        .initial_stream_window_size(window)
-        .initial_connection_window_size(window.saturating_mul(4))
+        .initial_stream_window_size(transport.stream_window_bytes)
+        .initial_connection_window_size(transport.connection_window_bytes)
+        .max_concurrent_streams(transport.max_concurrent_streams)
         .max_frame_size(1 << 20);
     if let Some(tls) = &config.tls {
         builder = builder

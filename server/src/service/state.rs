@@ -12,12 +12,13 @@ use explorer_proto::convert::{
     parse_action, reset_result, step_result, EpisodeRequest, Specs, StepDetail,
 };
 use explorer_proto::v1 as pb;
+use pb::stream_steps_response::Response as Out;
 use tokio::sync::watch;
 
 use super::batch::step_batch;
 use super::episode_table::EpisodeTable;
 use super::prom_metrics::PromMetrics;
-use super::status::ServiceError;
+use super::status::{quote, ServiceError};
 use crate::render::{render_png, Scene, FRAME_HEIGHT, FRAME_WIDTH};
 
 /// The limits a service enforces.
@@ -81,6 +82,8 @@ pub struct ServiceState {
     pub draining: watch::Receiver<bool>,
     /// Capabilities beyond the fixed ones ("auth", "tls").
     pub extra_capabilities: Vec<&'static str>,
+    /// Replies queued per StreamSteps stream.
+    pub stream_queue: usize,
     seed_base: u64,
     seeds_drawn: AtomicU64,
 }
@@ -89,6 +92,7 @@ impl ServiceState {
     /// Shared state for a server with these limits.
     pub fn new(
         limits: Limits,
+        stream_queue: usize,
         metrics: Arc<PromMetrics>,
         draining: watch::Receiver<bool>,
         extra_capabilities: Vec<&'static str>,
@@ -103,6 +107,7 @@ impl ServiceState {
             specs: Specs::default(),
             draining,
             extra_capabilities,
+            stream_queue: stream_queue.max(1),
             seed_base,
             seeds_drawn: AtomicU64::new(0),
         }
@@ -114,6 +119,42 @@ impl ServiceState {
             self.seed_base,
             self.seeds_drawn.fetch_add(1, Ordering::Relaxed),
         )
+    }
+
+    /// `reply` if it fits the message limit; a reply that would not gets RESOURCE_EXHAUSTED
+    /// naming the limit (tonic's own encoder would fail it with OUT_OF_RANGE, after the fact).
+    pub fn fits<T: prost::Message>(&self, reply: T) -> Result<T, ServiceError> {
+        let (len, limit) = (reply.encoded_len(), self.limits.max_message_bytes);
+        if len > limit {
+            return Err(ServiceError::ReplyTooLarge { len, limit });
+        }
+        Ok(reply)
+    }
+
+    /// The stream's reply to request `tag`, and its status code: the result, or an `Error`
+    /// reply with the failure (a reply above the message limit included).
+    pub fn stream_reply(
+        &self,
+        tag: u64,
+        result: Result<Out, ServiceError>,
+    ) -> (pb::StreamStepsResponse, tonic::Code) {
+        let reply = result.and_then(|out| {
+            self.fits(pb::StreamStepsResponse {
+                tag,
+                response: Some(out),
+            })
+        });
+        match reply {
+            Ok(reply) => (reply, tonic::Code::Ok),
+            Err(e) => {
+                tracing::debug!(error = %e, tag, "stream request failed");
+                let reply = pb::StreamStepsResponse {
+                    tag,
+                    response: Some(Out::Error(e.to_proto())),
+                };
+                (reply, e.code())
+            }
+        }
     }
 
     /// Counts `n` environment steps taken by a call of `method`: the one place where steps
@@ -268,7 +309,7 @@ impl ServiceState {
         self.table.with(&r.episode_id, "episode_id", |served| {
             if !served.episode().params().privileged_info {
                 return Err(ServiceError::NotPrivileged {
-                    id: r.episode_id.clone(),
+                    id: quote(&r.episode_id),
                 });
             }
             Ok(served.episode().into())

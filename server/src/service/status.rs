@@ -34,7 +34,7 @@ pub enum ServiceError {
     /// No episode has this id (never issued, closed or evicted).
     #[error("episode `{id}` not found (never created, closed, or evicted after being idle)")]
     NotFound {
-        /// The id as sent.
+        /// The id as sent, at most [`QUOTE_MAX`] characters of it ([`quote`]).
         id: String,
     },
     /// The episode cap is reached.
@@ -50,6 +50,14 @@ pub enum ServiceError {
         len: usize,
         /// The cap.
         cap: usize,
+    },
+    /// A reply that would be larger than the message limit.
+    #[error("the reply would be {len} bytes, above the server's limit of {limit} (--max-message-bytes): ask for less (fewer items, RESULT_DETAIL_COLUMNS), or start the server with a larger --max-message-bytes")]
+    ReplyTooLarge {
+        /// Its encoded length, bytes.
+        len: usize,
+        /// The limit, bytes.
+        limit: usize,
     },
     /// GetState on an episode created without privileged info.
     #[error("episode `{id}` was created without privileged_info; GetState is for privileged episodes only")]
@@ -68,7 +76,26 @@ pub enum ServiceError {
     Internal(String),
 }
 
+/// The most characters of a client-supplied string that an error quotes: a status travels in
+/// HTTP/2 headers, and an echo of a 100 k-character id would exceed the client's header limit
+/// and turn a plain NOT_FOUND into a transport error.
+pub const QUOTE_MAX: usize = 64;
+
+/// `text` for an error message: whole when short, else its first [`QUOTE_MAX`] characters and
+/// how long it was.
+pub fn quote(text: &str) -> String {
+    match text.char_indices().nth(QUOTE_MAX) {
+        None => text.to_owned(),
+        Some((end, _)) => format!("{}… ({} bytes in all)", &text[..end], text.len()),
+    }
+}
+
 impl ServiceError {
+    /// No episode has the id `id` (quoted by [`quote`]).
+    pub fn not_found(id: &str) -> ServiceError {
+        ServiceError::NotFound { id: quote(id) }
+    }
+
     /// A model error that concerns request field `field`.
     pub fn sim(error: SimError, field: impl Into<String>) -> ServiceError {
         ServiceError::Sim {
@@ -99,9 +126,9 @@ impl ServiceError {
             },
             ServiceError::InvalidArgument { .. } => Code::InvalidArgument,
             ServiceError::NotFound { .. } => Code::NotFound,
-            ServiceError::EpisodeCap { .. } | ServiceError::BatchCap { .. } => {
-                Code::ResourceExhausted
-            }
+            ServiceError::EpisodeCap { .. }
+            | ServiceError::BatchCap { .. }
+            | ServiceError::ReplyTooLarge { .. } => Code::ResourceExhausted,
             ServiceError::NotPrivileged { .. } => Code::FailedPrecondition,
             ServiceError::Unauthenticated(_) => Code::Unauthenticated,
             ServiceError::Draining => Code::Unavailable,
@@ -220,6 +247,21 @@ mod tests {
             "items[3].action",
         );
         assert_eq!(e.violation().unwrap().0, "items[3].action[1]");
+    }
+
+    #[test]
+    fn long_ids_are_quoted_in_part() {
+        let long = "x".repeat(100_000);
+        let e = ServiceError::not_found(&long);
+        let message = e.to_string();
+        assert!(message.len() < 200, "{} bytes", message.len());
+        assert!(message.contains("(100000 bytes in all)"), "{message}");
+        assert_eq!(quote("ep-1"), "ep-1");
+        // Cut on a character boundary.
+        assert_eq!(
+            quote(&"é".repeat(70)).chars().filter(|&c| c == 'é').count(),
+            QUOTE_MAX
+        );
     }
 
     #[test]

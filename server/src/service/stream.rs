@@ -22,10 +22,6 @@ use super::oversize::rewrite_status;
 use super::state::ServiceState;
 use super::status::ServiceError;
 
-/// Replies buffered per stream before the server stops reading requests (back-pressure for a
-/// client that sends without reading).
-const REPLY_BUFFER: usize = 64;
-
 /// The method the stream's calls and steps are labelled with in the metrics.
 const METHOD: &str = "StreamSteps";
 
@@ -37,7 +33,9 @@ pub fn serve(
     state: Arc<ServiceState>,
     mut requests: Streaming<pb::StreamStepsRequest>,
 ) -> StepStream {
-    let (tx, rx) = mpsc::channel(REPLY_BUFFER);
+    // Replies buffered before the server stops reading requests: back-pressure for a client
+    // that sends without reading.
+    let (tx, rx) = mpsc::channel(state.stream_queue);
     let mut draining = state.draining.clone();
     let span = tracing::debug_span!("stream");
     tokio::spawn(
@@ -101,15 +99,8 @@ async fn answer(state: &ServiceState, request: pb::StreamStepsRequest) -> pb::St
             .await
             .map(Out::StepBatch),
     };
-    let code = result
-        .as_ref()
-        .map_or_else(|e| e.code(), |_| tonic::Code::Ok);
+    // A reply is one message of the stream, with the same limit as a unary reply.
+    let (reply, code) = state.stream_reply(tag, result);
     state.metrics.record_call(METHOD, start.elapsed(), code);
-    pb::StreamStepsResponse {
-        tag,
-        response: Some(result.unwrap_or_else(|e| {
-            tracing::debug!(error = %e, tag, "stream request failed");
-            Out::Error(e.to_proto())
-        })),
-    }
+    reply
 }

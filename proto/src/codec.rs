@@ -1,0 +1,68 @@
+//! The codec of every `explorer.v1` method: prost's, except that a message that does not
+//! decode (random bytes, a string field that is not UTF-8) is INVALID_ARGUMENT, as the
+//! protocol's error model says, instead of the INTERNAL that tonic-prost gives it: the sender
+//! sent something that is not the message, which is the caller's error, not the receiver's.
+
+use std::marker::PhantomData;
+
+use prost::Message;
+use tonic::codec::{BufferSettings, Codec, DecodeBuf, Decoder};
+use tonic::{Code, Status};
+use tonic_prost::{ProstCodec, ProstDecoder, ProstEncoder};
+
+/// The codec (`tonic_prost_build::Builder::codec_path`).
+#[derive(Debug, Clone, Copy)]
+pub struct ExplorerCodec<T, U>(PhantomData<(T, U)>);
+
+impl<T, U> Default for ExplorerCodec<T, U> {
+    fn default() -> Self {
+        ExplorerCodec(PhantomData)
+    }
+}
+
+impl<T, U> Codec for ExplorerCodec<T, U>
+where
+    T: Message + Send + 'static,
+    U: Message + Default + Send + 'static,
+{
+    type Encode = T;
+    type Decode = U;
+    type Encoder = ProstEncoder<T>;
+    type Decoder = ExplorerDecoder<U>;
+
+    fn encoder(&mut self) -> Self::Encoder {
+        ProstCodec::<T, U>::raw_encoder(BufferSettings::default())
+    }
+
+    fn decoder(&mut self) -> Self::Decoder {
+        ExplorerDecoder(ProstDecoder::new(BufferSettings::default()))
+    }
+}
+
+/// prost's decoder with the decode error as INVALID_ARGUMENT.
+#[derive(Debug)]
+pub struct ExplorerDecoder<U>(ProstDecoder<U>);
+
+/// The status of a message that does not decode.
+pub fn undecodable(status: Status) -> Status {
+    Status::new(
+        Code::InvalidArgument,
+        format!(
+            "the message does not decode as its explorer.v1 type ({}): allowed only a valid encoding of the request message",
+            status.message()
+        ),
+    )
+}
+
+impl<U: Message + Default> Decoder for ExplorerDecoder<U> {
+    type Item = U;
+    type Error = Status;
+
+    fn decode(&mut self, buf: &mut DecodeBuf<'_>) -> Result<Option<U>, Status> {
+        self.0.decode(buf).map_err(undecodable)
+    }
+
+    fn buffer_settings(&self) -> BufferSettings {
+        self.0.buffer_settings()
+    }
+}
