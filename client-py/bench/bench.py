@@ -7,9 +7,9 @@ Without ``--address`` it starts a :class:`~explorer_client.LocalServer` (release
 recommended: ``cargo build --release -p explorer-server``). It measures, each for
 ``--seconds`` after a warm-up, with random actions drawn before timing:
 
-- ``ExplorerEnv.step`` (one env, unary Step per step): steps/s;
-- ``ExplorerVectorEnv.step`` with ``--num-envs`` sub-envs (one StepBatch per step, next-step
-  autoreset): env-steps/s, with full infos and with ``infos="lean"``;
+- ``ExplorerEnv.step`` (one env, one Step request per step on its StreamSteps stream): steps/s;
+- ``ExplorerVectorEnv.step`` with ``--num-envs`` sub-envs (one StepBatch request per step on
+  its stream, next-step autoreset): env-steps/s, with full infos and with ``infos="lean"``;
 - for reference, the raw client paths under them: ``ExplorerClient.step`` (typed results) and
   the pipelined stream (``StepStream``, ``--pipeline`` requests in flight).
 

@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
-"""Client CPU of decoding one 64-env StepBatch reply, without the call: the vector env's
-``decode_columns`` plus the masks and the observation copy that ``step`` adds, hot, on a
-reply taken from a local server.
+"""Client CPU of decoding one 64-env StepBatch reply, without the call: parsing it into the
+generated message (which grpcio does on its own thread), the vector env's ``decode_columns``,
+and the masks and the observation copy that ``step`` adds, hot, on a reply taken from a local
+server.
 
     client-py/.venv/bin/python client-py/bench/decode.py [--num-envs 64] [--reps 5000]
 
@@ -16,6 +17,7 @@ import time
 import numpy as np
 
 from explorer_client import ExplorerVectorEnv, LocalServer
+from explorer_client._proto import explorer_pb2 as pb
 from explorer_client.vector_env import _masked
 
 
@@ -34,11 +36,12 @@ def main() -> None:
                 for _ in range(50):
                     envs.step(actions)
                 client = envs.client
-                data = client._call("StepBatch", envs._step_batch_raw, envs._encoder.encode(actions), client.timeout)
+                envs._request.actions[:] = actions.reshape(-1).tolist()
+                data = client._call("StepBatch", envs._step_batch_stream, envs._request, client.timeout).SerializeToString()
                 decoder = envs._decoder
 
                 def once() -> None:
-                    out = decoder.decode_columns(data)
+                    out = decoder.decode_columns(pb.StepBatchResponse.FromString(data))
                     _masked(out[4], np.ones(n, dtype=np.bool_))
                     out[0].copy()
 

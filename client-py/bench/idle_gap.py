@@ -8,8 +8,8 @@ about the same length.
 
 Prints per variant the median wall time and the thread's CPU time of the call, and of the
 work after it (µs, 2000 calls). On a VM whose idle vCPUs wake slowly, the call is much slower
-with a gap than back to back (compare with ``ab_core_calls.py``), and keeping the CPUs busy
-with SCHED_IDLE spinners (``scripts/keep-cpus-awake.sh``) removes most of the difference.
+with a gap than back to back, and keeping the CPUs busy with SCHED_IDLE spinners
+(``scripts/keep-cpus-awake.sh``) removes most of the difference.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ import time
 import numpy as np
 
 from explorer_client import ExplorerVectorEnv, LocalServer
+from explorer_client._proto import explorer_pb2 as pb
 
 
 def main(binary: str | None) -> None:
@@ -29,17 +30,22 @@ def main(binary: str | None) -> None:
         try:
             env.reset(seed=0)
             acts = np.random.default_rng(1).uniform(-1, 1, size=(64, 64, 2))
-            call = env._step_batch_raw
-            requests = [env._encoder.encode(acts[i]) for i in range(64)]
+            call = env._step_batch_stream
+            requests = []
+            for i in range(64):
+                request = pb.StepBatchRequest()
+                request.CopyFrom(env._request)
+                request.actions[:] = acts[i].reshape(-1).tolist()
+                requests.append(request)
             clock, cpu = time.perf_counter, time.thread_time
             for variant in ("decode", "python loop", "decode", "python loop"):
                 call_wall, call_cpu, after_wall, after_cpu = [], [], [], []
                 for i in range(2000):
                     t0, c0 = clock(), cpu()
-                    data = call(requests[i & 63], timeout=30.0)
+                    reply = call(requests[i & 63], timeout=30.0)
                     t1, c1 = clock(), cpu()
                     if variant == "decode":
-                        env._decoder.decode_columns(data)
+                        env._decoder.decode_columns(reply)
                     else:
                         x = 0
                         for _ in range(1500):

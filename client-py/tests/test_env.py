@@ -71,6 +71,14 @@ def test_rich_observation_carries_the_flag_and_own_velocity(address: str) -> Non
                 break
 
 
+def test_a_rich_step_matches_observe(address: str) -> None:
+    with ExplorerEnv("D0", address=address, observation="rich", dtype=np.float64, timeout=CALL_TIMEOUT) as env:
+        env.reset(seed=8)
+        obs, *_ = env.step(np.array([0.2, 0.1]))
+        seen = env.client.observe(env.episode_id).observation
+        np.testing.assert_array_equal(obs[:9], seen.vector)
+
+
 @pytest.mark.parametrize("observation", ["vector", "rich"])
 def test_passes_gymnasium_check_env(address: str, observation: str) -> None:
     env = ExplorerEnv("D0", address=address, observation=observation, timeout=CALL_TIMEOUT)

@@ -90,16 +90,16 @@ def test_tls(tmp_path: Path) -> None:
             assert "tls" in client.server_info().capabilities
             eid = client.create("D0", seed=2)[0].episode_id
             assert client.step(eid, [0.5, 0.5]).info.step == 1
-            # The environments' hot paths (grpcio's core channel) go over the same TLS channel.
+            # The environments' hot paths (their StreamSteps streams) go over the same TLS channel.
             with ExplorerEnv("D0", client=client) as env:
-                assert env._step_raw.on_core
                 env.reset(seed=1)
                 assert env.step(np.zeros(2, np.float32))[4]["step"] == 1
+                assert env._step_stream.is_open
             vec = ExplorerVectorEnv(3, "D0", client=client)
             try:
-                assert vec._step_batch_raw.on_core
                 vec.reset(seed=1)
                 assert list(vec.step(np.zeros((3, 2), np.float32))[4]["step"]) == [1, 1, 1]
+                assert vec._step_batch_stream.is_open
             finally:
                 vec.close()
         # A plaintext client cannot talk to it.

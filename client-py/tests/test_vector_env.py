@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode
 
-from explorer_client import ExplorerClient, ExplorerEnv, ExplorerVectorEnv, FailedPrecondition
+from explorer_client import ExplorerClient, ExplorerEnv, ExplorerError, ExplorerVectorEnv, FailedPrecondition
+from explorer_client._proto import explorer_pb2 as pb
+from explorer_client.vector_env import _BatchDecoder
 
 from .conftest import CALL_TIMEOUT
 
@@ -241,7 +245,7 @@ def test_column_replies_match_single_envs_through_autoresets(address: str, obser
             n, custom_timing=(1.0, limit), autoreset_mode=mode, client=client, observation=observation, dtype=np.float64
         )
         assert envs._use_columns
-        assert envs._encoder.packed  # the server offers batch_packed: ids and actions, no items
+        assert envs._packed and not envs._request.items  # the server offers batch_packed: ids and actions, no items
         singles = [
             ExplorerEnv(custom_timing=(1.0, limit), client=client, observation=observation, dtype=np.float64) for _ in range(n)
         ]
@@ -290,21 +294,36 @@ def test_step_returns_arrays_the_caller_may_modify(address: str, privileged: boo
         envs.close()
 
 
-def test_a_server_with_only_the_first_column_layout_gets_per_item_requests(address: str) -> None:
-    # "batch_columns" (varint steps and seeds, fields since reserved) is not read any more: the
-    # env asks such a server for per-item replies, and the steps are the same.
+@pytest.mark.parametrize(
+    ("offered", "columns", "packed"),
+    [
+        # "batch_columns" (varint steps and seeds, fields since reserved) is not read any more:
+        # the env asks such a server for per-item replies.
+        ({"batch_columns", "batch_packed"}, False, True),
+        # Without "batch_packed" the requests carry one StepBatchItem per sub-env.
+        ({"batch_columns_v2"}, True, False),
+    ],
+)
+def test_older_servers_get_the_request_and_reply_forms_they_offer(
+    address: str, offered: set[str], columns: bool, packed: bool
+) -> None:
+    # The same steps, whatever the forms: compared with the current server's (columns, packed).
     import dataclasses
 
     acts = np.random.default_rng(12).uniform(-1, 1, size=(8, 2, 2))
     runs = []
-    for capability in ("batch_columns_v2", "batch_columns"):
+    for capabilities in (None, offered):
         with ExplorerClient(address, timeout=CALL_TIMEOUT) as client:
             info = client.server_info()
-            assert "batch_columns_v2" in info.capabilities and "batch_columns" not in info.capabilities
-            client._server_info = dataclasses.replace(info, capabilities=info.capabilities - {"batch_columns_v2"} | {capability})
+            assert {"batch_columns_v2", "batch_packed"} <= info.capabilities and "batch_columns" not in info.capabilities
+            if capabilities is not None:
+                others = info.capabilities - {"batch_columns_v2", "batch_packed"}
+                client._server_info = dataclasses.replace(info, capabilities=others | capabilities)
             envs = ExplorerVectorEnv(2, "D0", client=client)
             try:
-                assert envs._use_columns is (capability == "batch_columns_v2")
+                assert envs._use_columns is (capabilities is None or columns)
+                assert envs._packed is (capabilities is None or packed)
+                assert len(envs._request.items) == (0 if envs._packed else 2)
                 steps = [envs.reset(seed=3)[0]]
                 for a in acts:
                     obs, rew, term, trunc, infos = envs.step(a)
@@ -314,3 +333,79 @@ def test_a_server_with_only_the_first_column_layout_gets_per_item_requests(addre
                 envs.close()
     for a, b in zip(*runs):
         np.testing.assert_array_equal(a, b)
+
+
+def test_lean_infos_match_full_infos(address: str) -> None:
+    acts = np.random.default_rng(3).uniform(-1, 1, size=(30, 3, 2))
+    out = {}
+    for level in ("full", "lean"):
+        envs = ExplorerVectorEnv(3, custom_timing=(1.0, 10), infos=level, address=address, timeout=CALL_TIMEOUT)
+        try:
+            obs, infos = envs.reset(seed=4)
+            rows = [(obs, infos)]
+            for a in acts:
+                obs, rew, term, trunc, infos = envs.step(a)
+                rows.append((obs, infos, rew, term, trunc))
+            out[level] = rows
+        finally:
+            envs.close()
+    for full, lean in zip(out["full"], out["lean"]):
+        assert full[0].tobytes() == lean[0].tobytes()
+        assert set(lean[1]) == {"step", "outcome", "detection_steps", "_step", "_outcome", "_detection_steps"}
+        for key in ("step", "outcome", "detection_steps"):
+            np.testing.assert_array_equal(full[1][key], lean[1][key])
+        for a, b in zip(full[2:], lean[2:]):
+            np.testing.assert_array_equal(a, b)
+
+
+def _columns(**values: Any) -> pb.BatchColumns:
+    """Two rows of BatchColumns, with the given columns replaced."""
+    columns: dict[str, Any] = dict(
+        rows=2, observations=[0.25 * k for k in range(18)], target_tracked=[False, True],
+        velocities=[0.1] * 6, zeta=[0.0, 0.5], rewards=[-1.0, -0.0], terminated=[False, True],
+        truncated=[True, False], outcomes=[pb.OUTCOME_TIMEOUT, pb.OUTCOME_LOCATED], steps=[3, 4_000_000_000],
+        detected=[True, False], detection_steps=[0, 9], collided=[False, False],
+        reward_terms=[0.0] * 6, seeds=[5, 2**64 - 1],
+    )
+    columns.update(values)
+    return pb.BatchColumns(**columns)
+
+
+def _rich_decoder() -> _BatchDecoder:
+    return _BatchDecoder("rich", 0.3, np.dtype(np.float64), False, ["e1", "e2"], "paper", "discrete", "full")
+
+
+@pytest.mark.parametrize("chunks", [1, 2])
+def test_the_column_decoder_reads_every_column(chunks: int) -> None:
+    columns = _columns()
+    if chunks == 2:
+        # A producer may split a packed field into chunks; concatenated messages merge, so
+        # this reply has two chunks of every column.
+        first = pb.BatchColumns(rows=2, observations=columns.observations[:9], steps=columns.steps[:1], seeds=columns.seeds[:1])
+        rest = pb.BatchColumns()
+        rest.CopyFrom(columns)
+        del rest.observations[:9], rest.steps[:1], rest.seeds[:1]
+        columns = pb.BatchColumns.FromString(first.SerializeToString() + rest.SerializeToString())
+        assert list(columns.steps) == [3, 4_000_000_000]
+    reply = pb.StepBatchResponse.FromString(pb.StepBatchResponse(columns=columns).SerializeToString())
+    obs, rewards, terminated, truncated, cols, reset_rows, *_rest, k = _rich_decoder().decode_columns(reply)
+    assert k == 2 and reset_rows == []
+    np.testing.assert_array_equal(obs[:, :9], np.reshape([0.25 * k for k in range(18)], (2, 9)))
+    np.testing.assert_array_equal(obs[:, 9], [0.0, 1.0])  # target_tracked
+    np.testing.assert_array_equal(obs[:, 13], [0.0, 0.5])  # zeta
+    assert rewards.tolist() == [-1.0, 0.0] and np.signbit(rewards[1])  # a packed column keeps -0.0
+    assert terminated.tolist() == [False, True] and truncated.tolist() == [True, False]
+    assert cols["step"].tolist() == [3, 4_000_000_000] and cols["step"].dtype == np.int64
+    assert cols["outcome"].tolist() == ["timeout", "located"] and cols["detection_steps"].tolist() == [0, 9]
+    assert cols["seed"].tolist() == [5, 2**64 - 1] and cols["seed"].dtype == np.uint64
+    assert cols["detected"].tolist() == [True, False] and cols["target_tracked"].tolist() == [False, True]
+    for array in (obs, rewards, terminated, truncated, *cols.values()):
+        assert array.flags.writeable
+
+
+@pytest.mark.parametrize("column", ["observations", "steps", "terminated", "seeds"])
+def test_a_column_of_the_wrong_length_is_an_error(column: str) -> None:
+    short = list(getattr(_columns(), column))[:-1]
+    reply = pb.StepBatchResponse(columns=_columns(**{column: short}))
+    with pytest.raises(ExplorerError, match=column):
+        _rich_decoder().decode_columns(reply)

@@ -26,19 +26,10 @@ import numpy.typing as npt
 from grpc_health.v1 import health_pb2, health_pb2_grpc
 
 from . import convert
-from ._core_calls import CoreStub, CoreUnary, LockstepStream
+from ._lockstep import LockstepStream
 from ._proto import explorer_pb2 as pb
 from ._proto import explorer_pb2_grpc as pb_grpc
-from .errors import (
-    EpisodeNotFound,
-    ExplorerError,
-    ServerError,
-    Unavailable,
-    Unimplemented,
-    from_rpc_error,
-    status_code,
-    _BY_CODE,
-)
+from .errors import EpisodeNotFound, ExplorerError, ServerError, Unavailable, error_reply, from_rpc_error
 from .types import (
     AutoReset,
     BatchItemResult,
@@ -73,8 +64,6 @@ class _Default:
 
 DEFAULT = _Default()
 Timeout = Union[float, None, _Default]
-
-_SERVICE = pb.DESCRIPTOR.services_by_name["Explorer"].full_name
 
 
 DEFAULT_CHANNEL_OPTIONS: dict[str, Any] = {
@@ -188,9 +177,7 @@ class ExplorerClient:
             self._channel = grpc.insecure_channel(self.address, options=channel_options)
         self.tls = use_tls
         self._metadata: tuple[tuple[str, str], ...] = (("authorization", f"Bearer {token}"),) if token else ()
-        self._stub = pb_grpc.ExplorerStub(self._channel)  # for StreamSteps
-        # The unary methods, on grpcio's core channel where it can (~2x less client CPU).
-        self._rpc: Any = CoreStub(self._channel, pb.DESCRIPTOR.services_by_name["Explorer"])
+        self._stub = pb_grpc.ExplorerStub(self._channel)
         self._health = health_pb2_grpc.HealthStub(self._channel)
         self._owned: set[str] = set()
         self._owned_lock = threading.Lock()
@@ -238,25 +225,18 @@ class ExplorerClient:
         in place of ``old_id``, which the server no longer has; ownership moves to the new
         one. Returns the CreateEpisode reply message (its ``reset`` is the first observation)."""
         req = _create_request(seed=seed, **create_args)
-        reply = self._call("CreateEpisode", self._rpc.CreateEpisode, req, timeout)
+        reply = self._call("CreateEpisode", self._stub.CreateEpisode, req, timeout)
         self._own(reply.episode.episode_id)
         if old_id is not None:
             self._disown(old_id)
         return reply
 
-    def _raw_unary(self, method: str) -> CoreUnary:
-        """A callable for ``method`` that takes an already serialized request (the
-        environments' hot paths encode their own, see :mod:`explorer_client._wire`) and
-        returns the reply's bytes, on grpcio's core channel where it can
-        (:mod:`explorer_client._core_calls`)."""
-        return CoreUnary(self._channel, f"/{_SERVICE}/{method}")
-
     def _lockstep(self, method: str) -> LockstepStream:
-        """As :meth:`_raw_unary` for ``Step`` or ``StepBatch``, but sent on a StreamSteps
-        stream of its own, one request at a time (:class:`~explorer_client._core_calls.LockstepStream`);
-        the caller closes it."""
-        kind = {"Step": "step", "StepBatch": "step_batch"}[method]
-        return LockstepStream(self._channel, _SERVICE, kind, self._raw_unary(method))
+        """A callable for ``Step`` or ``StepBatch`` that takes the method's request message and
+        returns its reply message, as the stub's method does, but sends it on a StreamSteps
+        stream of its own, one request at a time (the environments' hot path:
+        :class:`~explorer_client._lockstep.LockstepStream`); the caller closes it."""
+        return LockstepStream(self._stub.StreamSteps, method, self._metadata)
 
     @property
     def channel(self) -> grpc.Channel:
@@ -279,7 +259,7 @@ class ExplorerClient:
     def server_info(self, *, refresh: bool = False, timeout: Timeout = DEFAULT) -> ServerInfo:
         """Versions, capabilities, levels, limits and specs (cached after the first call)."""
         if self._server_info is None or refresh:
-            reply = self._call("GetServerInfo", self._rpc.GetServerInfo, pb.GetServerInfoRequest(), timeout)
+            reply = self._call("GetServerInfo", self._stub.GetServerInfo, pb.GetServerInfoRequest(), timeout)
             self._server_info = convert.server_info(reply)
         return self._server_info
 
@@ -308,24 +288,24 @@ class ExplorerClient:
             The episode's description and its first observation.
         """
         req = _create_request(level, rule_set, seed, overrides, custom_timing, privileged_info)
-        reply = self._call("CreateEpisode", self._rpc.CreateEpisode, req, timeout)
+        reply = self._call("CreateEpisode", self._stub.CreateEpisode, req, timeout)
         self._own(reply.episode.episode_id)
         return convert.episode_description(reply.episode), convert.reset_result(reply.reset)
 
     def reset(self, episode_id: str, seed: int | None = None, *, timeout: Timeout = DEFAULT) -> ResetResult:
         """Start the episode anew; with a seed the generator is reseeded, without one it goes on."""
-        reply = self._call("Reset", self._rpc.Reset, _reset_request(episode_id, seed), timeout)
+        reply = self._call("Reset", self._stub.Reset, _reset_request(episode_id, seed), timeout)
         return convert.reset_result(reply.reset)
 
     def step(self, episode_id: str, action: ActionLike, *, timeout: Timeout = DEFAULT) -> StepResult:
         """One operating cycle with ``action`` = [azimuth, elevation] in [−1, 1]."""
         req = pb.StepRequest(episode_id=episode_id, action=_action_list(action))
-        reply = self._call("Step", self._rpc.Step, req, timeout)
+        reply = self._call("Step", self._stub.Step, req, timeout)
         return convert.step_result(reply.result)
 
     def observe(self, episode_id: str, *, timeout: Timeout = DEFAULT) -> ResetResult:
         """The latest observation and info, without stepping."""
-        reply = self._call("Observe", self._rpc.Observe, pb.ObserveRequest(episode_id=episode_id), timeout)
+        reply = self._call("Observe", self._stub.Observe, pb.ObserveRequest(episode_id=episode_id), timeout)
         return convert.observe_response(reply)
 
     def step_batch(
@@ -344,7 +324,7 @@ class ExplorerClient:
             auto_reset: what the server does with episodes that end; see :class:`AutoReset`
                 and the proto's ``AutoReset`` comment.
         """
-        reply = self._call("StepBatch", self._rpc.StepBatch, self.step_batch_request(episode_ids, actions, auto_reset), timeout)
+        reply = self._call("StepBatch", self._stub.StepBatch, self.step_batch_request(episode_ids, actions, auto_reset), timeout)
         return [convert.batch_item(item) for item in reply.results]
 
     @staticmethod
@@ -368,7 +348,7 @@ class ExplorerClient:
 
     def snapshot(self, episode_id: str, *, timeout: Timeout = DEFAULT) -> Snapshot:
         """The complete state of an episode, random generator included."""
-        reply = self._call("Snapshot", self._rpc.Snapshot, pb.SnapshotRequest(episode_id=episode_id), timeout)
+        reply = self._call("Snapshot", self._stub.Snapshot, pb.SnapshotRequest(episode_id=episode_id), timeout)
         return Snapshot(data=reply.snapshot, step=reply.step)
 
     def restore(self, snapshot: Snapshot | bytes, *, timeout: Timeout = DEFAULT) -> tuple[EpisodeDescription, ResetResult]:
@@ -377,27 +357,27 @@ class ExplorerClient:
         Returns its description and its current observation and info (those at the snapshot).
         """
         data = snapshot.data if isinstance(snapshot, Snapshot) else snapshot
-        reply = self._call("Restore", self._rpc.Restore, pb.RestoreRequest(snapshot=data), timeout)
+        reply = self._call("Restore", self._stub.Restore, pb.RestoreRequest(snapshot=data), timeout)
         self._own(reply.episode.episode_id)
         return convert.episode_description(reply.episode), convert.observe_response(reply.current)
 
     def get_state(self, episode_id: str, *, timeout: Timeout = DEFAULT) -> pb.GetStateResponse:
         """The full truth of a privileged episode's world, as the protocol's message."""
-        return self._call("GetState", self._rpc.GetState, pb.GetStateRequest(episode_id=episode_id), timeout)
+        return self._call("GetState", self._stub.GetState, pb.GetStateRequest(episode_id=episode_id), timeout)
 
     def close_episode(self, episode_id: str, *, timeout: Timeout = DEFAULT) -> None:
         """Forget an episode on the server; its id becomes NOT_FOUND."""
-        self._call("CloseEpisode", self._rpc.CloseEpisode, pb.CloseEpisodeRequest(episode_id=episode_id), timeout)
+        self._call("CloseEpisode", self._stub.CloseEpisode, pb.CloseEpisodeRequest(episode_id=episode_id), timeout)
         self._disown(episode_id)
 
     def list_episodes(self, *, timeout: Timeout = DEFAULT) -> list[EpisodeSummary]:
         """Every episode the server holds now (not only this client's)."""
-        reply = self._call("ListEpisodes", self._rpc.ListEpisodes, pb.ListEpisodesRequest(), timeout)
+        reply = self._call("ListEpisodes", self._stub.ListEpisodes, pb.ListEpisodesRequest(), timeout)
         return [convert.episode_summary(e) for e in reply.episodes]
 
     def render(self, episode_id: str, *, timeout: Timeout = DEFAULT) -> Frame:
         """The episode drawn now by the server (PNG), where it has the ``render`` capability."""
-        reply = self._call("Render", self._rpc.Render, pb.RenderRequest(episode_id=episode_id), timeout)
+        reply = self._call("Render", self._stub.Render, pb.RenderRequest(episode_id=episode_id), timeout)
         return Frame(png=reply.png, width=reply.width, height=reply.height, step=reply.step)
 
     def render_frame(self, episode_id: str, *, timeout: Timeout = DEFAULT) -> npt.NDArray[np.uint8]:
@@ -517,9 +497,7 @@ class StepStream:
             raise ServerError(f"reply tag {reply.tag} does not match request tag {tag}", method="StreamSteps")
         which = reply.WhichOneof("response")
         if which == "error":
-            code = status_code(reply.error.code)
-            cls = _BY_CODE.get(code, ServerError)
-            raise cls(reply.error.message, code=code, method=f"StreamSteps.{kind}")
+            raise error_reply(reply.error, f"StreamSteps.{kind}")
         if which != kind:
             raise ServerError(f"unexpected stream reply {which!r} for a {kind} request", method="StreamSteps")
         return reply

@@ -30,8 +30,6 @@ import numpy.typing as npt
 from gymnasium import spaces
 
 from ._proto import explorer_pb2 as pb
-from ._views import VECTOR_BYTES, StepResponseView
-from ._wire import StepEncoder
 from .client import ExplorerClient, _reset_request
 from .errors import EpisodeNotFound, ExplorerError
 from .local_server import LocalServer
@@ -173,9 +171,7 @@ class ExplorerEnv(gym.Env[npt.NDArray[Any], npt.NDArray[Any]]):
         except BaseException:
             self.close()
             raise
-        self._encoder = StepEncoder(self.episode_id)
-        self._step_raw = self._client._lockstep("Step")
-        self._rpc = self._client._rpc
+        self._step_stream = self._client._lockstep("Step")
 
     @property
     def client(self) -> ExplorerClient:
@@ -198,7 +194,7 @@ class ExplorerEnv(gym.Env[npt.NDArray[Any], npt.NDArray[Any]]):
         assert self.episode_id is not None
         req = _reset_request(self.episode_id, seed)
         try:
-            r = self._client._call("Reset", self._rpc.Reset, req, self._client.timeout).reset
+            r = self._client._call("Reset", self._client._stub.Reset, req, self._client.timeout).reset
         except EpisodeNotFound:
             r = self._recreate(seed)
         return self._observation(r.observation), info_dict(self.episode_id, r.observation, r.info)
@@ -210,7 +206,6 @@ class ExplorerEnv(gym.Env[npt.NDArray[Any], npt.NDArray[Any]]):
         old = self.episode_id
         reply = self._client._replace_episode(old, seed, self._create_args)
         self.episode_id = reply.episode.episode_id
-        self._encoder = StepEncoder(self.episode_id)
         warn_recreated([old], [self.episode_id])
         return reply.reset
 
@@ -219,18 +214,9 @@ class ExplorerEnv(gym.Env[npt.NDArray[Any], npt.NDArray[Any]]):
     ) -> tuple[npt.NDArray[np.floating[Any]], SupportsFloat, bool, bool, dict[str, Any]]:
         """One operating cycle. Stepping an ended episode raises
         :class:`~explorer_client.errors.FailedPrecondition` until :meth:`reset`."""
-        a = np.asarray(action, dtype=np.float64).reshape(-1)
-        if a.shape == (2,):
-            request = self._encoder.encode(float(a[0]), float(a[1]))
-            data = self._client._call("Step", self._step_raw, request, self._client.timeout)
-            reply = StepResponseView.FromString(data)
-            if len(reply.result.observation.vector) != VECTOR_BYTES:
-                reply = pb.StepResponse.FromString(data)  # not one packed chunk: the general way
-        else:
-            # Not two values: let the server refuse it in its own words (INVALID_ARGUMENT).
-            req = pb.StepRequest(episode_id=self.episode_id, action=a.tolist())
-            reply = self._client._call("Step", self._rpc.Step, req, self._client.timeout)
-        r = reply.result
+        # The server checks the action (two finite values) and refuses it in its own words.
+        request = pb.StepRequest(episode_id=self.episode_id, action=np.asarray(action, dtype=np.float64).reshape(-1).tolist())
+        r = self._client._call("Step", self._step_stream, request, self._client.timeout).result
         assert self.episode_id is not None
         return (
             self._observation(r.observation),
@@ -249,7 +235,7 @@ class ExplorerEnv(gym.Env[npt.NDArray[Any], npt.NDArray[Any]]):
 
     def close(self) -> None:
         """Close the episode on the server, then the client and local server this env owns."""
-        stream = getattr(self, "_step_raw", None)
+        stream = getattr(self, "_step_stream", None)
         if stream is not None:
             stream.close()
         client = getattr(self, "_client", None)

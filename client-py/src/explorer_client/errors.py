@@ -8,6 +8,8 @@ episode that already ended — instead of inspecting ``grpc.RpcError``.
 
 from __future__ import annotations
 
+from typing import Any
+
 import grpc
 
 __all__ = [
@@ -23,6 +25,7 @@ __all__ = [
     "Unimplemented",
     "ServerError",
     "from_rpc_error",
+    "error_reply",
 ]
 
 
@@ -142,3 +145,10 @@ def from_rpc_error(err: grpc.RpcError, method: str = "") -> ExplorerError:
     message = details if details else str(err)
     cls = _BY_CODE.get(code, ServerError)
     return cls(message, code=code, method=method)
+
+
+def error_reply(error: Any, method: str = "") -> ExplorerError:
+    """The :class:`ExplorerError` for an error reply inside a stream (the protocol's
+    ``Error`` message: a status code and the server's message)."""
+    code = status_code(error.code)
+    return _BY_CODE.get(code, ServerError)(error.message, code=code, method=method)

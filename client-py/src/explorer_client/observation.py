@@ -16,8 +16,9 @@ altitude from the 3-D position (h = |p| − R_e), so an altitude clipped to 8.0 
 as 8.000000000001 and its normalized value as 1 + 1e-13. The values are passed on untouched;
 the tolerance keeps ``observation_space.contains(obs)`` true for them.
 
-These functions read protobuf messages straight into NumPy (the hot path of ``step``), so the
-environments never build the typed dataclasses of :mod:`explorer_client.types`.
+These functions read the generated protobuf messages straight into NumPy (the hot path of
+``step``), so the environments never build the typed dataclasses of
+:mod:`explorer_client.types`.
 """
 
 from __future__ import annotations
@@ -31,7 +32,16 @@ from gymnasium import spaces
 from ._proto import explorer_pb2 as pb
 from .types import CollisionSampling, Outcome, RuleSet, TensorSpec
 
-__all__ = ["ObservationMode", "RICH_NAMES", "observation_space", "observation_array", "info_dict", "OUTCOME_LABELS"]
+__all__ = [
+    "ObservationMode",
+    "RICH_NAMES",
+    "observation_space",
+    "observation_array",
+    "info_dict",
+    "OUTCOME_LABELS",
+    "RULE_SET_LABELS",
+    "SAMPLING_LABELS",
+]
 
 ObservationMode = Literal["vector", "rich"]
 VECTOR_LEN = 9
@@ -42,9 +52,10 @@ RICH_NAMES: tuple[str, ...] = ("target_tracked", "own_vx_norm", "own_vy_norm", "
 BOUND_TOLERANCE = 1e-9
 """Widening of every finite bound (the rounding of derived quantities is ~1e-12)."""
 
+# The info's labels of the wire numbers ("" for an episode that runs, "paper", "swept", ...).
 OUTCOME_LABELS: dict[int, str] = {int(o): o.label for o in Outcome}
-_RULE_SET_LABELS: dict[int, str] = {int(r): r.name.lower() for r in RuleSet}
-_SAMPLING_LABELS: dict[int, str] = {int(c): c.name.lower() for c in CollisionSampling}
+RULE_SET_LABELS: dict[int, str] = {int(r): r.label for r in RuleSet}
+SAMPLING_LABELS: dict[int, str] = {int(c): c.label for c in CollisionSampling}
 
 
 def observation_space(
@@ -67,13 +78,9 @@ def observation_space(
 
 
 def observation_array(msg: Any, mode: ObservationMode, v_max: float, dtype: np.dtype[Any]) -> npt.NDArray[Any]:
-    """``msg`` (a generated ``Observation``, or its view whose ``vector`` is raw bytes; see
-    :mod:`explorer_client._views`) in ``mode``'s layout."""
+    """``msg`` (a generated ``Observation``) in ``mode``'s layout."""
     v = msg.vector
-    if isinstance(v, bytes):
-        vec = np.frombuffer(v, dtype="<f8")
-    else:
-        vec = np.fromiter(v, dtype=np.float64, count=len(v))
+    vec = np.fromiter(v, dtype=np.float64, count=len(v))
     if vec.shape != (VECTOR_LEN,):
         raise ValueError(f"the observation vector has {vec.shape[0]} values, not {VECTOR_LEN}")
     if mode == "vector":
@@ -100,8 +107,8 @@ def info_dict(episode_id: str, obs: pb.Observation, info: pb.StepInfo) -> dict[s
         "reward_tracking": rt.tracking,
         "reward_sacrifice": rt.sacrifice,
         "seed": info.seed,
-        "rule_set": _RULE_SET_LABELS[info.rule_set],
-        "collision_sampling": _SAMPLING_LABELS[info.collision_sampling],
+        "rule_set": RULE_SET_LABELS[info.rule_set],
+        "collision_sampling": SAMPLING_LABELS[info.collision_sampling],
     }
     if info.HasField("truth"):
         t = info.truth

@@ -1,15 +1,17 @@
 """Typed Python views of the explorer.v1 messages that a client reads.
 
 The client converts every reply into these frozen dataclasses so that user code never touches
-generated protobuf classes. Enumerations are Python ``enum``s whose values are the wire numbers;
+generated protobuf classes. The enumerations are ``IntEnum``s made from the generated enums of
+``explorer_pb2`` at import time (names without the proto's prefix, values the wire numbers);
 vectors are NumPy ``float64`` arrays, so values stay bit-identical to the server's model.
 """
 
 from __future__ import annotations
 
 import enum
+import re
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import TYPE_CHECKING, Any, Mapping, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -45,82 +47,96 @@ __all__ = [
 Float64Array = npt.NDArray[np.float64]
 
 
-class Outcome(enum.IntEnum):
-    """How an episode ended (SPEC.md Sec. 9); ``NONE`` while it runs."""
-
-    NONE = pb.OUTCOME_UNSPECIFIED
-    DESTROYED = pb.OUTCOME_DESTROYED
-    LOCATED = pb.OUTCOME_LOCATED
-    TIMEOUT = pb.OUTCOME_TIMEOUT
-
-    @property
-    def label(self) -> str:
-        """``""``, ``"destroyed"``, ``"located"`` or ``"timeout"``."""
-        return "" if self is Outcome.NONE else self.name.lower()
-
-
-class RuleSet(enum.IntEnum):
-    """The named rule sets of SPEC.md Sec. 13."""
-
-    DEFAULT = pb.RULE_SET_UNSPECIFIED
-    PAPER = pb.RULE_SET_PAPER
-    PHYSICAL = pb.RULE_SET_PHYSICAL
-
-    @classmethod
-    def parse(cls, value: "RuleSet | str | int") -> "RuleSet":
-        """``"paper"``, ``"physical"``, a member or its number."""
-        if isinstance(value, str):
-            try:
-                return cls[value.upper()]
-            except KeyError:
-                raise ValueError(f"unknown rule set {value!r}: expected 'paper' or 'physical'") from None
-        return cls(value)
+def _add_members(namespace: Any, generated: Any, **aliases: int) -> None:
+    """Adds to the class body ``namespace`` (its ``vars()``) a member for each value of a
+    generated protobuf enum (an ``EnumTypeWrapper`` of ``explorer_pb2``), named without the
+    prefix that protobuf's style gives the values: the enum's name in upper snake case
+    (``OUTCOME_LOCATED`` is ``LOCATED``, ``LEVEL_D0`` is ``D0``). ``aliases`` are other
+    names for some of the numbers."""
+    prefix = re.sub(r"(?<=[a-z0-9])(?=[A-Z])", "_", generated.DESCRIPTOR.name).upper() + "_"
+    for name, number in generated.items():
+        if not name.startswith(prefix):
+            raise RuntimeError(f"explorer.v1 {generated.DESCRIPTOR.name}.{name} lacks the prefix {prefix}")
+        namespace[name[len(prefix):]] = int(number)
+    for name, number in aliases.items():
+        namespace[name] = number
 
 
-class Level(enum.IntEnum):
-    """Difficulty levels of Sec. VI-C."""
+_E = TypeVar("_E")
 
-    DEFAULT = pb.LEVEL_UNSPECIFIED
-    D0 = pb.LEVEL_D0
-    D1 = pb.LEVEL_D1
-    D2 = pb.LEVEL_D2
-    D3 = pb.LEVEL_D3
+if TYPE_CHECKING:
+
+    class _ProtoEnumType(enum.EnumMeta):
+        # The members are made at import time, from the generated code: tell type checkers
+        # that any member name gives a member.
+        def __getattr__(cls: type[_E], name: str) -> _E: ...
+
+else:
+    _ProtoEnumType = enum.EnumMeta
+
+
+_P = TypeVar("_P", bound="_ProtoEnum")
+
+
+class _ProtoEnum(enum.IntEnum, metaclass=_ProtoEnumType):
+    """An ``IntEnum`` of one of the protocol's enums: its members are the generated enum's
+    values (see :func:`_add_members`), so they are the wire numbers and follow the proto."""
 
     @classmethod
-    def parse(cls, value: "Level | str | int") -> "Level":
-        """``"D0"`` … ``"D3"``, a member or its number."""
-        if isinstance(value, str):
-            try:
-                return cls[value.upper()]
-            except KeyError:
-                raise ValueError(f"unknown level {value!r}: expected 'D0', 'D1', 'D2' or 'D3'") from None
-        return cls(value)
-
-
-class CollisionSampling(enum.IntEnum):
-    """How collisions are sampled during a cycle (SPEC.md Sec. 6)."""
-
-    UNSPECIFIED = pb.COLLISION_SAMPLING_UNSPECIFIED
-    DISCRETE = pb.COLLISION_SAMPLING_DISCRETE
-    SWEPT = pb.COLLISION_SAMPLING_SWEPT
-
-
-class AutoReset(enum.IntEnum):
-    """What StepBatch does with episodes that end (see the proto's ``AutoReset``)."""
-
-    OFF = pb.AUTO_RESET_OFF
-    SAME_STEP = pb.AUTO_RESET_SAME_STEP
-    NEXT_STEP = pb.AUTO_RESET_NEXT_STEP
-
-    @classmethod
-    def parse(cls, value: "AutoReset | str | int") -> "AutoReset":
-        """``"off"``, ``"same_step"``, ``"next_step"``, a member or its number."""
+    def parse(cls: type[_P], value: "_P | str | int") -> _P:
+        """A member, its number, or its name in any case (``"same-step"`` for ``SAME_STEP``)."""
         if isinstance(value, str):
             try:
                 return cls[value.upper().replace("-", "_")]
             except KeyError:
-                raise ValueError(f"unknown autoreset {value!r}: expected 'off', 'same_step' or 'next_step'") from None
+                names = ", ".join(repr(m.label) for m in cls if m.name != "UNSPECIFIED")
+                raise ValueError(f"unknown {cls.__name__} {value!r}: expected one of {names}") from None
         return cls(value)
+
+    @property
+    def label(self) -> str:
+        """The name in lower case (``"paper"``, ``"swept"``)."""
+        return self.name.lower()
+
+
+class Outcome(_ProtoEnum):
+    """How an episode ended (the proto's ``Outcome``): ``UNSPECIFIED`` (alias ``NONE``) while it
+    runs, ``DESTROYED``, ``LOCATED``, ``TIMEOUT``."""
+
+    _add_members(vars(), pb.Outcome, NONE=pb.OUTCOME_UNSPECIFIED)
+
+    @property
+    def label(self) -> str:
+        """``""`` while the episode runs, else ``"destroyed"``, ``"located"`` or ``"timeout"``."""
+        return self.name.lower() if self else ""
+
+
+class RuleSet(_ProtoEnum):
+    """The named rule sets (the proto's ``RuleSet``): ``UNSPECIFIED`` (alias ``DEFAULT``: the
+    server's default, paper), ``PAPER``, ``PHYSICAL``."""
+
+    _add_members(vars(), pb.RuleSet, DEFAULT=pb.RULE_SET_UNSPECIFIED)
+
+
+class Level(_ProtoEnum):
+    """Difficulty levels of Sec. VI-C (the proto's ``Level``): ``UNSPECIFIED`` (alias
+    ``DEFAULT``: the server's default, D0), ``D0`` … ``D3``."""
+
+    _add_members(vars(), pb.Level, DEFAULT=pb.LEVEL_UNSPECIFIED)
+
+
+class CollisionSampling(_ProtoEnum):
+    """How collisions are sampled during a cycle (the proto's ``CollisionSampling``):
+    ``UNSPECIFIED``, ``DISCRETE``, ``SWEPT``."""
+
+    _add_members(vars(), pb.CollisionSampling)
+
+
+class AutoReset(_ProtoEnum):
+    """What StepBatch does with episodes that end (the proto's ``AutoReset``): ``OFF``,
+    ``SAME_STEP``, ``NEXT_STEP``."""
+
+    _add_members(vars(), pb.AutoReset)
 
 
 @dataclass(frozen=True, slots=True)

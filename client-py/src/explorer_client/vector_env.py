@@ -29,10 +29,13 @@ server, in the mode of the same name, so no extra round trip is needed:
 ``infos`` follow Gymnasium's vector convention: each key of the single env's info maps to an
 array over sub-envs, with a boolean mask under ``"_" + key``.
 
-Replies come in columns (``RESULT_DETAIL_COLUMNS``: one packed array per field, read with one
-``frombuffer`` each) from servers that offer the ``batch_columns_v2`` capability, except with
-``privileged_info=True``, whose truth only the per-item replies carry; the values are the same
-either way.
+Replies come in columns (``RESULT_DETAIL_COLUMNS``: one packed array per field, read into
+NumPy with one ``numpy.asarray`` of the generated message's field each) from servers that offer
+the ``batch_columns_v2`` capability, except with ``privileged_info=True``, whose truth only the
+per-item replies carry; the values are the same either way. Requests are StepBatch's packed
+form (``episode_ids`` and ``actions``, no message per item) for servers with the
+``batch_packed`` capability. Both go on a StreamSteps stream of the env's own
+(:mod:`explorer_client._lockstep`).
 """
 
 from __future__ import annotations
@@ -46,14 +49,12 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ._proto import explorer_pb2 as pb
-from ._views import StepBatchResponseView, column_from_bytes, vectors_from_bytes
-from ._wire import StepBatchEncoder
 from .client import ExplorerClient
 from .env import connect, creation_args, render_modes_of, warn_recreated
 from .errors import EpisodeNotFound, ExplorerError
 from .local_server import LocalServer
-from .observation import OUTCOME_LABELS, ObservationMode, observation_space
-from .types import AutoReset, CollisionSampling, Level, RuleSet
+from .observation import OUTCOME_LABELS, SAMPLING_LABELS, ObservationMode, observation_space
+from .types import AutoReset, Level, RuleSet
 
 __all__ = ["ExplorerVectorEnv"]
 
@@ -62,7 +63,6 @@ _SERVER_MODE: dict[AutoresetMode, AutoReset] = {
     AutoresetMode.SAME_STEP: AutoReset.SAME_STEP,
     AutoresetMode.DISABLED: AutoReset.OFF,
 }
-_SAMPLING_LABELS: dict[int, str] = {int(c): c.name.lower() for c in CollisionSampling}
 
 
 InfoLevel = Literal["full", "lean"]
@@ -70,35 +70,34 @@ LEAN_KEYS: tuple[str, ...] = ("step", "outcome", "detection_steps")
 """The info keys of ``infos="lean"``: what WR and PMC bookkeeping needs (SPEC.md Sec. 10)."""
 
 
-_COLUMNS: dict[str, tuple[str, int]] = {
-    "observations": ("<f8", 9),
-    "target_tracked": ("?", 1),
-    "velocities": ("<f8", 3),
-    "zeta": ("<f8", 1),
-    "rewards": ("<f8", 1),
-    "terminated": ("?", 1),
-    "truncated": ("?", 1),
-    "outcomes": ("u1", 1),
-    "steps": ("<u4", 1),
-    "detected": ("?", 1),
-    "detection_steps": ("<u4", 1),
-    "collided": ("?", 1),
-    "reward_terms": ("<f8", 3),
-    "seeds": ("<u8", 1),
+_COLUMNS: dict[str, tuple[type[np.generic], int]] = {
+    "observations": (np.float64, 9),
+    "target_tracked": (np.bool_, 1),
+    "velocities": (np.float64, 3),
+    "zeta": (np.float64, 1),
+    "rewards": (np.float64, 1),
+    "terminated": (np.bool_, 1),
+    "truncated": (np.bool_, 1),
+    "outcomes": (np.intp, 1),
+    "steps": (np.int64, 1),
+    "detected": (np.bool_, 1),
+    "detection_steps": (np.int64, 1),
+    "collided": (np.bool_, 1),
+    "reward_terms": (np.float64, 3),
+    "seeds": (np.uint64, 1),
 }
-"""BatchColumns' columns: their wire dtype (see :func:`~explorer_client._views.column_from_bytes`)
-and values per row."""
+"""BatchColumns' columns: the dtype the env gives each, and its values per row."""
 _BASE_COLUMNS = ("observations", "rewards", "terminated", "truncated", "steps", "outcomes", "detection_steps")
 _RICH_COLUMNS = ("target_tracked", "velocities", "zeta")
 _FULL_COLUMNS = ("detected", "collided", "target_tracked", "reward_terms", "seeds")
 
 
 class _BatchDecoder:
-    """Reads StepBatch items (or reset replies) into an observation array and Gymnasium's info
-    columns in one pass over the messages. This is the hot path of ``step``: every attribute
-    read of a protobuf message costs ~40 ns from Python, times the fields, times N, so the
-    observation vectors come through :mod:`explorer_client._views` as raw bytes and
-    ``infos="lean"`` reads three info fields instead of eleven."""
+    """Reads StepBatch replies (columns, or items) and reset replies into an observation array
+    and Gymnasium's info columns. This is the hot path of ``step``. A column reply costs one
+    ``numpy.asarray`` a column (the generated repeated fields hand NumPy their values in one
+    go). Items cost a Python attribute read per field and item (~40 ns each, times the fields,
+    times N), which is why ``infos="lean"`` reads three info fields instead of eleven."""
 
     def __init__(
         self,
@@ -124,12 +123,12 @@ class _BatchDecoder:
         # object array costs ~5 µs, a copy ~0.4 µs).
         self._labels: dict[int, tuple[npt.NDArray[Any], npt.NDArray[Any]]] = {}
         self._outcomes = np.array([OUTCOME_LABELS[k] for k in range(max(OUTCOME_LABELS) + 1)], dtype=object)
-        # The BatchColumns columns this decoder reads, each once: (name, wire dtype, width).
+        # The BatchColumns columns this decoder reads, each once: (name, dtype, width).
         names = _BASE_COLUMNS + (_RICH_COLUMNS if self.rich else ()) + (() if self.lean else _FULL_COLUMNS)
         self._column_specs = tuple((name, *_COLUMNS[name]) for name in dict.fromkeys(names))
 
     def _read(self, o: Any, info: Any, acc: "_Acc") -> None:
-        acc.vecs.append(o.vector)
+        acc.vecs.extend(o.vector)
         if self.lean:
             acc.ints.extend((info.step, info.outcome, info.detection_steps))
         else:
@@ -150,15 +149,12 @@ class _BatchDecoder:
             acc.truth.extend((d.dx, d.dy, d.dh, tr.distance, angle))
 
     def _columns(
-        self, rows: npt.NDArray[np.intp] | slice, acc: "_Acc", view: bool
-    ) -> tuple[npt.NDArray[Any], dict[str, npt.NDArray[Any]]] | None:
-        k = len(acc.vecs)
-        if view:
-            obs = vectors_from_bytes(acc.vecs, self.dtype)
-            if obs is None:
-                return None
-        else:
-            obs = np.array([list(v) for v in acc.vecs], dtype=self.dtype).reshape(k, 9)
+        self, rows: npt.NDArray[np.intp] | slice, acc: "_Acc", k: int
+    ) -> tuple[npt.NDArray[Any], dict[str, npt.NDArray[Any]]]:
+        """The observations and info columns of the ``k`` rows ``acc`` holds."""
+        if len(acc.vecs) != 9 * k:
+            raise ExplorerError(f"the replies hold {len(acc.vecs)} observation values for {k} observations of 9", method="StepBatch")
+        obs = np.array(acc.vecs, dtype=self.dtype).reshape(k, 9)
         extra = np.array(acc.extra, dtype=np.float64).reshape(k, 5) if self.rich else None
         if self.lean:
             i3 = np.array(acc.ints, dtype=np.int64).reshape(k, 3)
@@ -231,21 +227,16 @@ class _BatchDecoder:
         return obs, cols
 
     def _read_columns(
-        self, c: Any, rows: npt.NDArray[np.intp] | slice, view: bool
-    ) -> tuple[npt.NDArray[Any], dict[str, npt.NDArray[Any]], npt.NDArray[np.float64], npt.NDArray[np.bool_], npt.NDArray[np.bool_]] | None:
-        """Observations, info columns, rewards, terminated and truncated of a ``BatchColumns``
-        (a view, whose columns are bytes, or a generated message); ``None`` when a column has
-        the wrong length or encoding."""
+        self, c: pb.BatchColumns, rows: npt.NDArray[np.intp] | slice
+    ) -> tuple[npt.NDArray[Any], dict[str, npt.NDArray[Any]], npt.NDArray[np.float64], npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
+        """Observations, info columns, rewards, terminated and truncated of a ``BatchColumns``;
+        every array is a new one, the caller's to modify."""
         k = int(c.rows)
         col: dict[str, npt.NDArray[Any]] = {}
         for name, dtype, width in self._column_specs:
-            raw = getattr(c, name)
-            if view:
-                out = column_from_bytes(raw, dtype, k * width)
-            else:
-                out = np.array(raw, dtype=dtype) if len(raw) == k * width else None
-            if out is None:
-                return None
+            out = np.asarray(getattr(c, name), dtype=dtype)
+            if out.shape != (k * width,):
+                raise ExplorerError(f"StepBatch column {name} has {out.size} values for {k} rows of {width}", method="StepBatch")
             col[name] = out.reshape(k, width) if width > 1 else out
         extra = None
         if self.rich:
@@ -260,28 +251,21 @@ class _BatchDecoder:
                 "terms": col["reward_terms"],
                 "seeds": col["seeds"],
             }
-        step, detection_steps = col["steps"].astype(np.int64), col["detection_steps"].astype(np.int64)
-        obs, cols = self._assemble(rows, col["observations"].astype(self.dtype), extra, step, col["outcomes"], detection_steps, **full)
+        obs = col["observations"].astype(self.dtype, copy=False)
+        obs, cols = self._assemble(rows, obs, extra, col["steps"], col["outcomes"], col["detection_steps"], **full)
         return obs, cols, col["rewards"], col["terminated"], col["truncated"]
 
-    def decode_columns(self, data: bytes) -> tuple[
+    def decode_columns(self, reply: pb.StepBatchResponse) -> tuple[
         npt.NDArray[Any], npt.NDArray[np.float64], npt.NDArray[np.bool_], npt.NDArray[np.bool_],
         dict[str, npt.NDArray[Any]], list[int], npt.NDArray[Any], dict[str, npt.NDArray[Any]], int,
     ]:
-        """A serialized StepBatch reply in columns (``RESULT_DETAIL_COLUMNS``): observations,
-        rewards, terminated, truncated and info columns of every sub-env (after any same-step
-        reset), and the rows, final observations and final info columns of the same-step
-        resets, and the number of items."""
-        for view in (True, False):
-            reply = (StepBatchResponseView if view else pb.StepBatchResponse).FromString(data)
-            main = self._read_columns(reply.columns, slice(None), view)
-            reset_rows = [int(i) for i in reply.reset_items]
-            resets = self._read_columns(reply.resets, np.asarray(reset_rows, dtype=np.intp), view) if reset_rows else None
-            if main is not None and (resets is not None or not reset_rows):
-                break
-        else:
-            raise ExplorerError("a StepBatch column has the wrong length", method="StepBatch")
-        obs, cols, rewards, terminated, truncated = main
+        """A StepBatch reply in columns (``RESULT_DETAIL_COLUMNS``): observations, rewards,
+        terminated, truncated and info columns of every sub-env (after any same-step reset),
+        and the rows, final observations and final info columns of the same-step resets, and
+        the number of items."""
+        obs, cols, rewards, terminated, truncated = self._read_columns(reply.columns, slice(None))
+        reset_rows = [int(i) for i in reply.reset_items]
+        resets = self._read_columns(reply.resets, np.asarray(reset_rows, dtype=np.intp)) if reset_rows else None
         k = len(rewards)
         if resets is None:
             return obs, rewards, terminated, truncated, cols, [], obs[:0], {}, k
@@ -301,32 +285,22 @@ class _BatchDecoder:
         return obs, rewards, terminated, truncated, cols, reset_rows, final_obs, final_cols, k
 
     def decode_pairs(
-        self, rows: Sequence[int], pairs: Sequence[tuple[Any, Any]], view: bool = False
+        self, rows: Sequence[int], pairs: Sequence[tuple[Any, Any]]
     ) -> tuple[npt.NDArray[Any], dict[str, npt.NDArray[Any]]]:
         """Observations and info columns of the sub-envs ``rows`` from (observation, info)
-        messages of the generated classes (``view=False``) or of the views."""
+        messages."""
         acc = _Acc()
         for o, info in pairs:
             self._read(o, info, acc)
-        out = self._columns(np.asarray(rows, dtype=np.intp), acc, view)
-        if out is None:
-            raise ExplorerError("an observation vector is not 9 packed doubles", method="StepBatch")
-        return out
+        return self._columns(np.asarray(rows, dtype=np.intp), acc, len(pairs))
 
-    def decode_step(self, data: bytes) -> tuple[
+    def decode_step(self, reply: pb.StepBatchResponse) -> tuple[
         npt.NDArray[Any], npt.NDArray[np.float64], npt.NDArray[np.bool_], npt.NDArray[np.bool_],
-        dict[str, npt.NDArray[Any]], list[int], list[tuple[Any, Any]], bool, int,
+        dict[str, npt.NDArray[Any]], list[int], list[tuple[Any, Any]], int,
     ]:
-        """A serialized StepBatch reply: observations, rewards, terminated, truncated and info
-        columns of every sub-env; the rows and messages of same-step final transitions, whether
-        those are views, and the number of items."""
-        decoded = self._decode_step(StepBatchResponseView.FromString(data), view=True)
-        if decoded is None:  # a vector not packed in one chunk: read it the slow, general way
-            decoded = self._decode_step(pb.StepBatchResponse.FromString(data), view=False)
-            assert decoded is not None
-        return decoded
-
-    def _decode_step(self, reply: Any, view: bool) -> Any:
+        """A StepBatch reply in items: observations, rewards, terminated, truncated and info
+        columns of every sub-env; the rows and messages of same-step final transitions, and
+        the number of items."""
         acc = _Acc()
         rtt: list[float] = []  # reward, terminated, truncated per item
         final_rows: list[int] = []
@@ -336,7 +310,7 @@ class _BatchDecoder:
         # The plain layout with full infos is the common case: read it inline, with the list
         # methods bound once (a method call per item costs as much as several field reads).
         fast = not (self.rich or self.privileged or self.lean)
-        vec_append, ints_extend, floats_extend = acc.vecs.append, acc.ints.extend, acc.floats.extend
+        vec_extend, ints_extend, floats_extend = acc.vecs.extend, acc.ints.extend, acc.floats.extend
         seeds_append, rtt_extend = acc.seeds.append, rtt.extend
         for i, item in enumerate(results):
             if item.HasField("reset"):
@@ -354,7 +328,7 @@ class _BatchDecoder:
                 o = r.observation
                 info = r.info
                 terms = info.reward_terms
-                vec_append(o.vector)
+                vec_extend(o.vector)
                 ints_extend((info.step, info.outcome, info.detected, info.detection_steps, info.collided, o.target_tracked))
                 floats_extend((terms.boundary, terms.tracking, terms.sacrifice))
                 seeds_append(info.seed)
@@ -364,12 +338,9 @@ class _BatchDecoder:
                 read(r.observation, r.info, acc)
                 rtt_extend((r.reward, r.terminated, r.truncated))
         k = len(results)
-        out = self._columns(slice(None), acc, view)
-        if out is None:
-            return None
-        obs, cols = out
+        obs, cols = self._columns(slice(None), acc, k)
         r3 = np.array(rtt, dtype=np.float64).reshape(k, 3)
-        return obs, r3[:, 0].copy(), r3[:, 1] != 0, r3[:, 2] != 0, cols, final_rows, finals, view, k
+        return obs, r3[:, 0].copy(), r3[:, 1] != 0, r3[:, 2] != 0, cols, final_rows, finals, k
 
 
 class _Acc:
@@ -378,7 +349,7 @@ class _Acc:
     __slots__ = ("vecs", "ints", "floats", "seeds", "extra", "truth")
 
     def __init__(self) -> None:
-        self.vecs: list[Any] = []
+        self.vecs: list[float] = []  # the observation vectors, one after the other
         self.ints: list[int] = []
         self.floats: list[float] = []
         self.seeds: list[int] = []
@@ -481,7 +452,7 @@ class ExplorerVectorEnv(VectorEnv[npt.NDArray[np.floating[Any]], npt.NDArray[np.
             raise
         self._codec_args = (
             observation, self._v_max, self._dtype, privileged_info,
-            description.rule_set.name.lower(), _SAMPLING_LABELS[int(description.parameters["collision_sampling"])],
+            description.rule_set.label, SAMPLING_LABELS[int(description.parameters["collision_sampling"])],
             infos,
         )
         # Columns unless the infos need the truth (which columns do not carry) or the server
@@ -489,15 +460,21 @@ class ExplorerVectorEnv(VectorEnv[npt.NDArray[np.floating[Any]], npt.NDArray[np.
         self._use_columns = not privileged_info and "batch_columns_v2" in capabilities
         self._packed = "batch_packed" in capabilities
         self._make_codec()
-        self._step_batch_raw = self._client._lockstep("StepBatch")
+        self._step_batch_stream = self._client._lockstep("StepBatch")
         self._obs = np.zeros((num_envs, *self.single_observation_space.shape), dtype=self._dtype)
 
     def _make_codec(self) -> None:
-        """The request encoder and reply decoder for the current episode ids."""
+        """The request (whose actions each step sets) and the reply decoder for the current
+        episode ids."""
         observation, v_max, dtype, privileged, rule_set, sampling, infos = self._codec_args
         self._decoder = _BatchDecoder(observation, v_max, dtype, privileged, self.episode_ids, rule_set, sampling, infos)
         detail = pb.RESULT_DETAIL_COLUMNS if self._use_columns else pb.RESULT_DETAIL_FULL
-        self._encoder = StepBatchEncoder(self.episode_ids, int(self._server_mode), detail, packed=self._packed)
+        self._request = pb.StepBatchRequest(auto_reset=pb.AutoReset.Name(int(self._server_mode)), detail=detail)
+        if self._packed:
+            self._request.episode_ids.extend(self.episode_ids)
+        else:
+            for eid in self.episode_ids:
+                self._request.items.add(episode_id=eid)
 
     @property
     def client(self) -> ExplorerClient:
@@ -580,13 +557,19 @@ class ExplorerVectorEnv(VectorEnv[npt.NDArray[np.floating[Any]], npt.NDArray[np.
         n = self.num_envs
         if acts.shape != (n, 2):
             raise ValueError(f"actions must have shape ({n}, 2), got {acts.shape}")
-        data = self._client._call("StepBatch", self._step_batch_raw, self._encoder.encode(acts), self._client.timeout)
-        if self._use_columns:
-            obs, rewards, terminated, truncated, cols, final_rows, final_obs_rows, final_cols, k = self._decoder.decode_columns(data)
+        request = self._request
+        if self._packed:
+            request.actions[:] = acts.reshape(-1).tolist()
         else:
-            obs, rewards, terminated, truncated, cols, final_rows, finals, view, k = self._decoder.decode_step(data)
+            for item, action in zip(request.items, acts.tolist()):
+                item.action[:] = action
+        reply = self._client._call("StepBatch", self._step_batch_stream, request, self._client.timeout)
+        if self._use_columns:
+            obs, rewards, terminated, truncated, cols, final_rows, final_obs_rows, final_cols, k = self._decoder.decode_columns(reply)
+        else:
+            obs, rewards, terminated, truncated, cols, final_rows, finals, k = self._decoder.decode_step(reply)
             if final_rows:
-                final_obs_rows, final_cols = self._decoder.decode_pairs(final_rows, finals, view)
+                final_obs_rows, final_cols = self._decoder.decode_pairs(final_rows, finals)
         if k != n:
             raise ExplorerError(f"StepBatch answered {k} items for {n}", method="StepBatch")
         self._obs = obs
@@ -605,7 +588,7 @@ class ExplorerVectorEnv(VectorEnv[npt.NDArray[np.floating[Any]], npt.NDArray[np.
 
     def close_extras(self, **kwargs: Any) -> None:
         """Close the sub-episodes, then the client and local server this env owns."""
-        stream = getattr(self, "_step_batch_raw", None)
+        stream = getattr(self, "_step_batch_stream", None)
         if stream is not None:
             stream.close()
         client = getattr(self, "_client", None)

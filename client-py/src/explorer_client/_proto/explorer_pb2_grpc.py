@@ -39,15 +39,19 @@ class ExplorerStub:
     - NOT_FOUND: an episode id the server does not know (never issued, closed or evicted).
     - INVALID_ARGUMENT: a malformed request — an action whose length is not 2, a NaN or
     infinite action component, a parameter out of range, an unknown enum value, an empty
-    episode id, a duplicated episode id inside one batch, undecodable snapshot bytes. The
-    status carries google.rpc.BadRequest details with one field violation naming the field and
-    the allowed range.
+    episode id, a duplicated episode id inside one batch, undecodable snapshot bytes, a
+    request message that does not decode (random bytes, a string that is not UTF-8; in a
+    StreamSteps stream such a message ends the stream with this status). The status carries
+    google.rpc.BadRequest details with one field violation naming the field and the allowed
+    range (none for a message that does not decode). Client-supplied strings (ids) are quoted
+    in messages up to their first 64 characters.
     - FAILED_PRECONDITION: stepping an episode that has ended (reset it first, or use an
     autoreset mode of StepBatch); GetState on an episode created without privileged info.
     - RESOURCE_EXHAUSTED: creating or restoring an episode beyond the server's episode cap, a
-    StepBatch with more items than the batch cap, or a request message larger than
+    StepBatch with more items than the batch cap, a request message larger than
     ServerInfo.limits.max_message_bytes (in a StreamSteps stream, such a request ends the
-    stream with this status).
+    stream with this status), or a reply that would be larger than it (in a stream, an Error
+    reply; the stream goes on).
     - UNAUTHENTICATED: the server was started with a token and the call carries no
     `authorization: Bearer <token>` metadata, or a wrong one (grpc.health.v1 is exempt).
     - UNAVAILABLE: the server is draining after SIGINT/SIGTERM.
@@ -139,15 +143,19 @@ class ExplorerServicer:
     - NOT_FOUND: an episode id the server does not know (never issued, closed or evicted).
     - INVALID_ARGUMENT: a malformed request — an action whose length is not 2, a NaN or
     infinite action component, a parameter out of range, an unknown enum value, an empty
-    episode id, a duplicated episode id inside one batch, undecodable snapshot bytes. The
-    status carries google.rpc.BadRequest details with one field violation naming the field and
-    the allowed range.
+    episode id, a duplicated episode id inside one batch, undecodable snapshot bytes, a
+    request message that does not decode (random bytes, a string that is not UTF-8; in a
+    StreamSteps stream such a message ends the stream with this status). The status carries
+    google.rpc.BadRequest details with one field violation naming the field and the allowed
+    range (none for a message that does not decode). Client-supplied strings (ids) are quoted
+    in messages up to their first 64 characters.
     - FAILED_PRECONDITION: stepping an episode that has ended (reset it first, or use an
     autoreset mode of StepBatch); GetState on an episode created without privileged info.
     - RESOURCE_EXHAUSTED: creating or restoring an episode beyond the server's episode cap, a
-    StepBatch with more items than the batch cap, or a request message larger than
+    StepBatch with more items than the batch cap, a request message larger than
     ServerInfo.limits.max_message_bytes (in a StreamSteps stream, such a request ends the
-    stream with this status).
+    stream with this status), or a reply that would be larger than it (in a stream, an Error
+    reply; the stream goes on).
     - UNAUTHENTICATED: the server was started with a token and the call carries no
     `authorization: Bearer <token>` metadata, or a wrong one (grpc.health.v1 is exempt).
     - UNAVAILABLE: the server is draining after SIGINT/SIGTERM.
@@ -170,7 +178,7 @@ class ExplorerServicer:
         raise NotImplementedError('Method not implemented!')
 
     def Reset(self, request, context):
-        """Starts the episode anew (SPEC.md Sec. 9). With a seed the generator is reseeded; without
+        """Starts the episode anew (docs/model.md Sec. 9). With a seed the generator is reseeded; without
         one it continues its stream (Gymnasium semantics). Allowed at any time, ended or not.
         """
         context.set_code(grpc.StatusCode.UNIMPLEMENTED)
@@ -345,15 +353,19 @@ class Explorer:
     - NOT_FOUND: an episode id the server does not know (never issued, closed or evicted).
     - INVALID_ARGUMENT: a malformed request — an action whose length is not 2, a NaN or
     infinite action component, a parameter out of range, an unknown enum value, an empty
-    episode id, a duplicated episode id inside one batch, undecodable snapshot bytes. The
-    status carries google.rpc.BadRequest details with one field violation naming the field and
-    the allowed range.
+    episode id, a duplicated episode id inside one batch, undecodable snapshot bytes, a
+    request message that does not decode (random bytes, a string that is not UTF-8; in a
+    StreamSteps stream such a message ends the stream with this status). The status carries
+    google.rpc.BadRequest details with one field violation naming the field and the allowed
+    range (none for a message that does not decode). Client-supplied strings (ids) are quoted
+    in messages up to their first 64 characters.
     - FAILED_PRECONDITION: stepping an episode that has ended (reset it first, or use an
     autoreset mode of StepBatch); GetState on an episode created without privileged info.
     - RESOURCE_EXHAUSTED: creating or restoring an episode beyond the server's episode cap, a
-    StepBatch with more items than the batch cap, or a request message larger than
+    StepBatch with more items than the batch cap, a request message larger than
     ServerInfo.limits.max_message_bytes (in a StreamSteps stream, such a request ends the
-    stream with this status).
+    stream with this status), or a reply that would be larger than it (in a stream, an Error
+    reply; the stream goes on).
     - UNAUTHENTICATED: the server was started with a token and the call carries no
     `authorization: Bearer <token>` metadata, or a wrong one (grpc.health.v1 is exempt).
     - UNAVAILABLE: the server is draining after SIGINT/SIGTERM.
