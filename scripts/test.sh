@@ -26,6 +26,9 @@ cargo clippy --all-targets -- -D warnings
 step "Rust tests: proto, server, tests; benches in smoke mode"
 cargo test --all-targets
 
+step "fuzz: a minute of every RPC against the release server in-process"
+EXPLORER_FUZZ_SECONDS="${EXPLORER_FUZZ_SECONDS:-60}" cargo test --release -p explorer-tests --test fuzz -- --nocapture
+
 step "Python client against the real server"
 cargo build --release -p explorer-server
 EXPLORER_SERVER_BIN="${CARGO_TARGET_DIR:-$root/target}/release/explorer-server" client-py/scripts/test.sh

@@ -6,7 +6,7 @@
 //! within a deadline and must not be INTERNAL or UNKNOWN, and the server must still answer
 //! GetServerInfo after every case.
 //!
-//! It runs for `EXPLORER_FUZZ_SECONDS` (default 20; `scripts/test.sh` runs a minute of it
+//! It runs for `EXPLORER_FUZZ_SECONDS` (default 10; `scripts/test.sh` runs a minute of it
 //! in release mode), from `EXPLORER_FUZZ_SEED` (default fixed), and prints how many requests it
 //! made. A failing case prints its seed words, so it can be replayed.
 
@@ -433,7 +433,7 @@ fn no_request_panics_hangs_or_fails_inside_the_server() {
     let seconds: f64 = std::env::var("EXPLORER_FUZZ_SECONDS")
         .ok()
         .and_then(|s| s.parse().ok())
-        .unwrap_or(20.0);
+        .unwrap_or(10.0);
     let seed: u64 = std::env::var("EXPLORER_FUZZ_SEED")
         .ok()
         .and_then(|s| s.parse().ok())

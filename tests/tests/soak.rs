@@ -55,7 +55,7 @@ async fn client_mix(
         let mut ids = Vec::new();
         for j in 0..4 {
             ids.push(
-                create_episode(&mut c, create(k * 1000 + round * 10 + j, 50))
+                create_episode(&mut c, request(k * 1000 + round * 10 + j))
                     .await
                     .0,
             );

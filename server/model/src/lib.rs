@@ -22,7 +22,9 @@ mod spec;
 pub use batch::{step_batch, AutoReset, BatchError, ItemStep};
 pub use collision::{bodies_collide, centre_to_surface, closest_point_on_segment};
 pub use entity::{AxisMode, Entity, EntityKind, Kinematics, Mobility, Radar, Signature};
-pub use episode::{Episode, Outcome, StepInfo, StepResult, ATTACKER, DEFENDER};
+pub use episode::{
+    Episode, Outcome, StepInfo, StepResult, ATTACKER, DEFENDER, REGION_TOLERANCE, SPAWN_TRIES,
+};
 pub use error::SimError;
 pub use geometry::{
     altitude, angle_between, direction, segment_hits_earth, MapPoint, Vec3, DEPTH, EARTH_RADIUS,
@@ -38,13 +40,17 @@ pub use paper_metrics::{
 };
 pub use params::{
     CollisionSampling, Cylinder, Level, Params, RuleSet, CODE_STATION_BODY, CODE_UCAV_BODY,
-    TABLE1_BODY, TAU_MAX,
+    MIN_SPAWN_DIAGONAL, PHYSICS_MAX, TABLE1_BODY, TAU_MAX,
 };
-pub use pdps::{measure, unit_vector, update_track, Measurement, PdpsParams, Track};
+pub use pdps::{
+    measure, unit_vector, update_track, Measurement, PdpsParams, Track, UNIT_VECTOR_TRIES,
+};
 pub use radar::{detection_range, detects, radar_cross_section, sees};
 pub use reward::{boundary_penalty, reward, tracking_reward, RewardTerms, SACRIFICE_REWARD};
 pub use rollout::{
     episode_seed, play_baseline, play_baseline_with, play_episode, play_episode_with, policy_seed,
 };
-pub use seed::{derive_seed, rng_from_seed, splitmix64, EpisodeRng};
+pub use seed::{
+    derive_seed, generator_state_is_valid, rng_from_seed, splitmix64, EpisodeRng, DRAW_BUDGET,
+};
 pub use spec::{action_spec, observation_spec, TensorSpec, ACTION_LEN};

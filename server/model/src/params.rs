@@ -204,6 +204,15 @@ impl Default for Params {
 /// replans a deceleration larger than the overload box of Eq. 4.
 pub const TAU_MAX: f64 = 2.0;
 
+/// The largest V_max (km/s) and g (km/s²) accepted: far beyond any aircraft, and far below
+/// the ~1e150 at which the squares of a step's speeds and accelerations overflow.
+pub const PHYSICS_MAX: f64 = 1e6;
+
+/// The smallest spawn box diagonal, km, that admits a `min_separation` > 0 (1 mm): far above
+/// the resolution of positions (about 1e-12 km at the Earth's radius), so that the sampling of
+/// [`Params::spawn_diagonal`] holds in floating point.
+pub const MIN_SPAWN_DIAGONAL: f64 = 1e-6;
+
 /// Table 1's bodies (the `physical` rule set).
 pub const TABLE1_BODY: Cylinder = Cylinder {
     radius: 0.06,
@@ -312,7 +321,15 @@ impl Params {
                 allowed: "an integer >= 1".into(),
             });
         }
-        positive("v_max", self.v_max)?;
+        // Bounded so that no square of a speed or an acceleration of a step can overflow (from
+        // about 1e150 on, |v| and the speed bound of Eq. 8 turn into inf and NaN).
+        range(
+            "v_max",
+            self.v_max,
+            f64::MIN_POSITIVE,
+            PHYSICS_MAX,
+            "a finite number > 0 and <= 1e6 km/s",
+        )?;
         range(
             "n_f",
             self.n_f,
@@ -327,7 +344,13 @@ impl Params {
             100.0,
             "[1, 100] g (n_q - sin(theta) must stay >= 0)",
         )?;
-        positive("g", self.g)?;
+        range(
+            "g",
+            self.g,
+            f64::MIN_POSITIVE,
+            PHYSICS_MAX,
+            "a finite number > 0 and <= 1e6 km/s^2",
+        )?;
         range("xi_min", self.xi_min, f64::MIN_POSITIVE, 1.0, "(0, 1]")?;
         positive("rho_max", self.rho_max)?;
         positive("tau_r", self.tau_r)?;
@@ -378,17 +401,46 @@ impl Params {
             H_MAX,
             "[spawn_h_min, 8.0] km",
         )?;
-        // Half the spawn box's diagonal keeps rejection sampling of the spawn quick.
-        let w = self.spawn_half_width;
-        let dh = self.spawn_h_max - self.spawn_h_min;
-        let max_sep = 0.5 * (8.0 * w * w + dh * dh).sqrt();
+        // Half the spawn box's diagonal keeps rejection sampling of the spawn quick: each draw
+        // of two positions is accepted with probability at least 0.2025³ ≈ 0.0083 (see
+        // `spawn_diagonal`), so SPAWN_TRIES = 10 000 draws all fail with probability below 1e-36.
+        let diagonal = self.spawn_diagonal();
+        let max_sep = 0.5 * diagonal;
         range(
             "min_separation",
             self.min_separation,
             0.0,
             max_sep,
-            &format!("[0, {max_sep:.3}] km (half the spawn box's diagonal)"),
+            &if max_sep >= 1e-3 {
+                format!("[0, {max_sep:.3}] km (half the spawn box's diagonal)")
+            } else {
+                format!("[0, {max_sep:e}] km (half the spawn box's diagonal)")
+            },
         )?;
+        // A box below the resolution of positions (about 1e-12 km at the Earth's radius, where
+        // z lives) cannot be sampled to any separation: its positions round to a few points.
+        if self.min_separation > 0.0 && diagonal < MIN_SPAWN_DIAGONAL {
+            return Err(SimError::InvalidParameter {
+                field: "min_separation",
+                value: self.min_separation.to_string(),
+                allowed: format!(
+                    "0 when the spawn box's diagonal ({diagonal:e} km) is below {MIN_SPAWN_DIAGONAL:e} km \
+                     (positions round to about 1e-12 km, so a smaller box cannot be sampled to a separation)"
+                ),
+            });
+        }
         Ok(())
+    }
+
+    /// The diagonal of the spawn box, km: sqrt((2 w)² + (2 w)² + (h_max − h_min)²) with
+    /// w = `spawn_half_width`. Two independent uniform points of the box are at least half of it
+    /// apart with probability at least 0.2025³: along each axis of extent a, |Δ| ≥ 0.55 a with
+    /// probability (1 − 0.55)² = 0.2025, independently, and then |Δ| ≥ 0.55 · diagonal (the
+    /// Earth's curvature shortens the vertical difference by at most 6e-4 of the horizontal
+    /// extent, which the 10 % margin covers).
+    pub fn spawn_diagonal(&self) -> f64 {
+        let w = self.spawn_half_width;
+        let dh = self.spawn_h_max - self.spawn_h_min;
+        (8.0 * w * w + dh * dh).sqrt()
     }
 }

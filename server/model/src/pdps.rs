@@ -60,7 +60,19 @@ impl PdpsParams {
     /// χ = atan(sin ψ / (E/ζ_max + cos ψ)), ζ = ζ_min + k^(i−1) (ζ_max cos χ − ζ_min).
     pub fn filter(&self, index: u32, e: f64, psi: f64) -> f64 {
         let chi = (psi.sin() / (e / self.zeta_max + psi.cos())).atan();
-        self.zeta_min + self.k.powi(index as i32 - 1) * (self.zeta_max * chi.cos() - self.zeta_min)
+        // i − 1 without wrapping: beyond i32::MAX, k^(i−1) is k^i32::MAX (0 for k < 1, 1 for k = 1).
+        let exponent = i32::try_from(i64::from(index) - 1).unwrap_or(i32::MAX);
+        self.zeta_min + self.k.powi(exponent) * (self.zeta_max * chi.cos() - self.zeta_min)
+    }
+
+    /// The lowest ζ a track can reach (docs/model.md Sec. 5): an open track starts at ζ_max, a
+    /// prediction never lowers ζ (1 − F (1 − ζ) ≥ ζ for F ≤ 1), and a filtered ζ is a mix
+    /// (1 − k^(i−1)) ζ_min + k^(i−1) ζ_max cos χ with cos χ ≥ a / sqrt(1 + a²), a = (1 − F)/ζ_max
+    /// (the smallest E/ζ_max, at |ψ| = π/2). So ζ ≥ min(ζ_min, ζ_max a / sqrt(1 + a²)); with the
+    /// defaults that is ζ_min. A track's ζ lies in [zeta_floor, 1].
+    pub fn zeta_floor(&self) -> f64 {
+        let a = (1.0 - self.f) / self.zeta_max;
+        self.zeta_min.min(self.zeta_max * a / (1.0 + a * a).sqrt())
     }
 
     /// Draws ψ ~ N(0, σ) clipped to [−π/2, π/2].
@@ -90,7 +102,7 @@ pub fn update_track<R: Rng + ?Sized>(
         (Some(t), true) => {
             let e = p.predict(t.zeta);
             let psi = p.sample_psi(rng);
-            let index = t.index + 1;
+            let index = t.index.saturating_add(1);
             Some(Track {
                 zeta: p.filter(index, e, psi),
                 index,
@@ -98,7 +110,7 @@ pub fn update_track<R: Rng + ?Sized>(
             })
         }
         (Some(t), false) => {
-            let misses = t.misses + 1;
+            let misses = t.misses.saturating_add(1);
             (misses <= p.max_misses).then(|| Track {
                 zeta: p.predict(t.zeta),
                 index: t.index,
@@ -108,9 +120,16 @@ pub fn update_track<R: Rng + ?Sized>(
     }
 }
 
-/// A unit vector uniform on the sphere (three standard normals, normalized).
+/// Tries of [`unit_vector`] before it gives up: a try fails only when three standard normals
+/// all fall within about 1e-12 of 0 (probability about 1e-37), so 64 failures in a row mean a
+/// generator that no longer draws at random.
+pub const UNIT_VECTOR_TRIES: u32 = 64;
+
+/// A unit vector uniform on the sphere (three standard normals, normalized, drawn again while
+/// their norm is below 1e-12). After [`UNIT_VECTOR_TRIES`] failed tries it returns +X rather
+/// than loop on.
 pub fn unit_vector<R: Rng + ?Sized>(rng: &mut R) -> Vec3 {
-    loop {
+    for _ in 0..UNIT_VECTOR_TRIES {
         let v = Vec3::new(
             StandardNormal.sample(rng),
             StandardNormal.sample(rng),
@@ -121,6 +140,7 @@ pub fn unit_vector<R: Rng + ?Sized>(rng: &mut R) -> Vec3 {
             return v / n;
         }
     }
+    Vec3::x()
 }
 
 /// A noisy measurement of a target (docs/model.md Sec. 5).
@@ -222,6 +242,68 @@ mod tests {
             None,
             "the 4th miss drops it"
         );
+    }
+
+    /// ζ_floor by hand: the defaults give ζ_min; ζ_min = ζ_max = 0.2 gives
+    /// 0.2 · 1 / √2 = 0.141421 (a = 0.2 / 0.2 = 1), which a filtered step can approach.
+    #[test]
+    fn zeta_floor_by_hand() {
+        assert_eq!(pdps().zeta_floor(), 0.05);
+        let p = PdpsParams {
+            zeta_min: 0.2,
+            ..pdps()
+        };
+        assert!((p.zeta_floor() - 0.2 / 2f64.sqrt()).abs() < 1e-15);
+        // ψ = π/2 from ζ = 0.2 (E = 0.36): ζ = 0.2 + 0.99 (0.2 cos χ − 0.2) < ζ_min, ≥ the floor.
+        let z = p.filter(2, p.predict(0.2), FRAC_PI_2);
+        assert!(z < p.zeta_min && z >= p.zeta_floor(), "{z}");
+        let f1 = PdpsParams { f: 1.0, ..pdps() };
+        assert_eq!(f1.zeta_floor(), 0.0);
+    }
+
+    /// Counters at their limits neither wrap nor panic, and k^(i−1) stays monotone.
+    #[test]
+    fn counters_saturate() {
+        let p = PdpsParams {
+            max_misses: u32::MAX,
+            ..pdps()
+        };
+        let mut rng = Pcg64Mcg::seed_from_u64(1);
+        let t = Track {
+            zeta: 0.2,
+            index: u32::MAX,
+            misses: u32::MAX,
+        };
+        let kept = update_track(Some(t), false, &p, &mut rng).unwrap();
+        assert_eq!(kept.misses, u32::MAX);
+        let filtered = update_track(Some(t), true, &p, &mut rng).unwrap();
+        assert_eq!(filtered.index, u32::MAX);
+        // k^(i−1) → 0: ζ → ζ_min.
+        assert!((filtered.zeta - p.zeta_min).abs() < 1e-15);
+        assert_eq!(p.filter(1, 0.36, 0.0), 0.2, "k^0 = 1");
+        assert_eq!(
+            p.filter(2_147_483_649, 0.36, 0.0),
+            p.filter(2_147_483_648, 0.36, 0.0)
+        );
+    }
+
+    /// A generator whose standard normals are all exactly 0 cannot hold `unit_vector`.
+    #[test]
+    fn unit_vector_is_bounded() {
+        struct Zeros;
+        impl rand::RngCore for Zeros {
+            fn next_u32(&mut self) -> u32 {
+                0x8000_0001
+            }
+            fn next_u64(&mut self) -> u64 {
+                // i = 1, u = 0: every standard normal is exactly 0.
+                0x8000_0000_0000_0001
+            }
+            fn fill_bytes(&mut self, dst: &mut [u8]) {
+                dst.fill(0);
+            }
+        }
+        assert_eq!(unit_vector(&mut Zeros), Vec3::x());
     }
 
     #[test]

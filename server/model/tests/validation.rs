@@ -192,6 +192,31 @@ fn every_parameter_is_checked() {
                 ..base.clone()
             },
         ),
+        (
+            "v_max",
+            Params {
+                v_max: 1.1e6,
+                ..base.clone()
+            },
+        ),
+        (
+            "g",
+            Params {
+                g: f64::MAX,
+                ..base.clone()
+            },
+        ),
+        // Issue 14 item 1: a spawn box of 4e-13 km, below the resolution of positions.
+        (
+            "min_separation",
+            Params {
+                spawn_half_width: 0.0,
+                spawn_h_min: 2.0,
+                spawn_h_max: 2.000_000_000_000_4,
+                min_separation: 1e-13,
+                ..base.clone()
+            },
+        ),
     ];
     for (field, p) in cases {
         let e = invalid(p);
@@ -299,4 +324,54 @@ fn bad_snapshots_are_errors() {
         Episode::restore(&bytes),
         Err(SimError::BadSnapshot(_))
     ));
+}
+
+/// The spawn's rules: a separation needs a box of at least 1e-6 km (the exact request of issue
+/// 14 item 1 is refused, with the box's size in the message), at most half its diagonal; the
+/// largest speeds and accelerations accepted still step to finite states.
+#[test]
+fn spawn_and_physics_bounds() {
+    let wedge = Params {
+        spawn_half_width: 0.0,
+        spawn_h_min: 2.0,
+        spawn_h_max: 2.000_000_000_000_4,
+        min_separation: 1e-13,
+        ..Params::default()
+    };
+    let msg = invalid(wedge.clone()).to_string();
+    assert!(
+        msg.contains("`min_separation` = 0.0000000000001")
+            && msg.contains("spawn box's diagonal (4")
+            && msg.contains("below 1e-6 km"),
+        "{msg}"
+    );
+    // Half the diagonal of a 1e-7 km box is in range, but the box is below the floor.
+    let small = Params {
+        spawn_h_max: 2.0 + 1e-7,
+        min_separation: 1e-8,
+        ..wedge.clone()
+    };
+    assert_eq!(field_of(&invalid(small)), "min_separation");
+    // The half-diagonal limit names the limit, small ones in exponent form.
+    let over = Params {
+        min_separation: 1e-12,
+        ..wedge
+    };
+    let msg = invalid(over).to_string();
+    assert!(
+        msg.contains("[0, 2.0006") && msg.contains("e-13] km"),
+        "{msg}"
+    );
+
+    let fast = Params {
+        v_max: explorer_model::PHYSICS_MAX,
+        g: explorer_model::PHYSICS_MAX,
+        ..Params::default()
+    };
+    let mut e = Episode::new(fast, 2).unwrap();
+    for _ in 0..50 {
+        let r = e.step([0.3, 0.7]).unwrap();
+        assert!(r.reward.is_finite());
+        assert!(r.observation.to_vector().iter().all(|c| c.is_finite()));
+    }
 }

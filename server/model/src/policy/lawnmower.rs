@@ -66,7 +66,13 @@ impl Policy for Lawnmower {
             self.next = 0;
         }
         let mut w = self.waypoints[self.next];
-        while (w[0] - p.x).hypot(w[1] - p.y) < REACHED {
+        // Waypoints in a row are at least 3.6 km apart (> 2 REACHED), so this advances at most
+        // twice (the second when the reversal repeats the last one); the bound is a guard.
+        for _ in 0..self.waypoints.len() {
+            let distance = (w[0] - p.x).hypot(w[1] - p.y);
+            if distance.is_nan() || distance >= REACHED {
+                break;
+            }
             // Sweep back and forth for as long as the episode lasts.
             self.next = (self.next + 1) % self.waypoints.len();
             if self.next == 0 {
