@@ -198,6 +198,20 @@ pub fn create(seed: u64, step_limit: u32) -> pb::CreateEpisodeRequest {
     }
 }
 
+/// [`create`] with bodies too small to ever collide, so that the episode runs to its step
+/// limit (unless a spawn starts the bodies inside each other's reach).
+pub fn create_untouchable(seed: u64, step_limit: u32) -> pb::CreateEpisodeRequest {
+    let mut r = create(seed, step_limit);
+    r.overrides = Some(pb::Parameters {
+        ucav_body_radius: Some(1e-9),
+        ucav_body_height: Some(1e-9),
+        station_body_radius: Some(1e-9),
+        station_body_height: Some(1e-9),
+        ..Default::default()
+    });
+    r
+}
+
 /// Creates an episode and returns its id and the full reply.
 pub async fn create_episode(
     client: &mut ExplorerClient<Channel>,

@@ -13,17 +13,9 @@ const CLIENTS: u64 = 32;
 const STEPS: u64 = 2000;
 const UNARY: u64 = 100;
 
-/// Bodies too small to ever collide, so that every episode runs to its step limit.
+/// An episode that runs to its step limit.
 fn request(seed: u64) -> pb::CreateEpisodeRequest {
-    let mut r = create(seed, STEPS as u32);
-    r.overrides = Some(pb::Parameters {
-        ucav_body_radius: Some(1e-9),
-        ucav_body_height: Some(1e-9),
-        station_body_radius: Some(1e-9),
-        station_body_height: Some(1e-9),
-        ..Default::default()
-    });
-    r
+    create_untouchable(seed, STEPS as u32)
 }
 
 fn local_params() -> Params {

@@ -29,21 +29,8 @@ const MAX_MESSAGE: usize = 4 << 20;
 /// The longest any one call may take before it counts as a hang.
 const DEADLINE: Duration = Duration::from_secs(10);
 
-const METHODS: [&str; 13] = [
-    "GetServerInfo",
-    "CreateEpisode",
-    "Reset",
-    "Step",
-    "Observe",
-    "StepBatch",
-    "StreamSteps",
-    "Snapshot",
-    "Restore",
-    "GetState",
-    "CloseEpisode",
-    "ListEpisodes",
-    "Render",
-];
+/// Every method of the service, in the proto's order.
+use explorer_server::service::METHODS;
 
 /// Reads a case's seed words as the values of its request.
 struct Words<'a> {

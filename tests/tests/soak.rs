@@ -14,20 +14,6 @@ use pb::stream_steps_response::Response as Out;
 
 const CLIENTS: u64 = 8;
 
-/// An episode of 50 steps whose bodies are too small to collide: unary steps never meet an
-/// ended episode (the batches autoreset anyway).
-fn request(seed: u64) -> pb::CreateEpisodeRequest {
-    let mut r = create(seed, 50);
-    r.overrides = Some(pb::Parameters {
-        ucav_body_radius: Some(1e-9),
-        ucav_body_height: Some(1e-9),
-        station_body_radius: Some(1e-9),
-        station_body_height: Some(1e-9),
-        ..Default::default()
-    });
-    r
-}
-
 /// Resident memory of this process, MB.
 fn rss_mb() -> f64 {
     std::fs::read_to_string("/proc/self/status")
@@ -55,7 +41,7 @@ async fn client_mix(
         let mut ids = Vec::new();
         for j in 0..4 {
             ids.push(
-                create_episode(&mut c, request(k * 1000 + round * 10 + j))
+                create_episode(&mut c, create_untouchable(k * 1000 + round * 10 + j, 50))
                     .await
                     .0,
             );
