@@ -23,6 +23,7 @@ pub mod metrics;
 pub mod mlp;
 pub mod noise;
 pub mod optim;
+pub mod png_file;
 pub mod replay;
 pub mod report;
 pub mod tensor_ring;
