@@ -14,10 +14,11 @@ from __future__ import annotations
 
 from . import errors
 from .affinity import pin_process
-from .client import ADDRESS_ENV, DEFAULT_ADDRESS, ExplorerClient, StepStream
+from .client import ADDRESS_ENV, CONNECT_TIMEOUT_ENV, DEFAULT_ADDRESS, DEFAULT_CONNECT_TIMEOUT, ExplorerClient, StepStream
 from .env import ExplorerEnv
 from .errors import (
     DeadlineExceeded,
+    EnvClosed,
     EpisodeNotFound,
     ExplorerError,
     FailedPrecondition,
@@ -54,11 +55,14 @@ register_envs()
 
 __all__ = [
     "ADDRESS_ENV",
+    "CONNECT_TIMEOUT_ENV",
+    "DEFAULT_CONNECT_TIMEOUT",
     "DEFAULT_ADDRESS",
     "ENV_IDS",
     "AutoReset",
     "BatchItemResult",
     "DeadlineExceeded",
+    "EnvClosed",
     "EpisodeDescription",
     "EpisodeNotFound",
     "ExplorerClient",

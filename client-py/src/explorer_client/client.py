@@ -44,12 +44,17 @@ from .types import (
     StepResult,
 )
 
-__all__ = ["ExplorerClient", "StepStream", "DEFAULT_ADDRESS", "ADDRESS_ENV"]
+__all__ = ["ExplorerClient", "StepStream", "DEFAULT_ADDRESS", "ADDRESS_ENV", "DEFAULT_CONNECT_TIMEOUT", "CONNECT_TIMEOUT_ENV"]
 
 ADDRESS_ENV = "EXPLORER_ADDRESS"
 """Environment variable naming the server's address when none is given."""
 DEFAULT_ADDRESS = "127.0.0.1:50051"
 """The address used when neither an argument nor ``$EXPLORER_ADDRESS`` names one."""
+
+CONNECT_TIMEOUT_ENV = "EXPLORER_CONNECT_TIMEOUT"
+"""Environment variable overriding :data:`DEFAULT_CONNECT_TIMEOUT` (seconds)."""
+DEFAULT_CONNECT_TIMEOUT = 3.0
+"""How long a new client waits for the server before :class:`Unavailable` (seconds)."""
 
 _T = TypeVar("_T")
 ActionLike = Union[Sequence[float], npt.NDArray[np.floating[Any]]]
@@ -139,9 +144,11 @@ class ExplorerClient:
         server_name: override of the name checked against the server's certificate.
         token: sent as ``authorization: Bearer <token>`` on every call.
         timeout: default deadline of each call, seconds (``None``: no deadline).
-        connect_timeout: wait this long for the channel to become ready when the client is
-            made, raising :class:`~explorer_client.errors.Unavailable` if it does not;
-            ``None`` connects lazily on the first call.
+        connect_timeout: wait this long (seconds, default :data:`DEFAULT_CONNECT_TIMEOUT`, 3 s,
+            or ``$EXPLORER_CONNECT_TIMEOUT``) for the channel to become ready when the client
+            is made, raising :class:`~explorer_client.errors.Unavailable` (with a hint to start
+            ``explorer-server serve`` or use ``address="local"``) if it does not; ``None``
+            connects lazily on the first call.
         options: extra gRPC channel options; they replace the client's own of the same name
             (``grpc.enable_retries`` is 0 unless given here, max message lengths 256 MiB).
     """
@@ -157,10 +164,24 @@ class ExplorerClient:
         server_name: str | None = None,
         token: str | None = None,
         timeout: float | None = 30.0,
-        connect_timeout: float | None = 10.0,
+        connect_timeout: float | None | _Default = DEFAULT,
         options: Sequence[tuple[str, Any]] = (),
     ) -> None:
         self.address = address or os.environ.get(ADDRESS_ENV) or DEFAULT_ADDRESS
+        if isinstance(connect_timeout, _Default):
+            connect_timeout = float(os.environ.get(CONNECT_TIMEOUT_ENV) or DEFAULT_CONNECT_TIMEOUT)
+        # What it takes to connect again the same way (pickled environments do).
+        self._connect_kwargs: dict[str, Any] = {
+            "tls": tls,
+            "root_certificates": root_certificates,
+            "certificate_chain": certificate_chain,
+            "private_key": private_key,
+            "server_name": server_name,
+            "token": token,
+            "timeout": timeout,
+            "connect_timeout": connect_timeout,
+            "options": tuple(options),
+        }
         self.timeout = timeout
         channel_options = _channel_options(options)
         if server_name:
@@ -189,7 +210,10 @@ class ExplorerClient:
             except grpc.FutureTimeoutError:
                 self._channel.close()
                 raise Unavailable(
-                    f"no Explorer server answered at {self.address} within {connect_timeout} s",
+                    f"no Explorer server answered at {self.address} within {connect_timeout} s: start one "
+                    f"with `explorer-server serve` (it listens on {DEFAULT_ADDRESS} by default), pass the "
+                    'address of a running one, or use address="local" to start a local server for this '
+                    f"process (connect_timeout=... or ${CONNECT_TIMEOUT_ENV} waits longer)",
                     method="connect",
                 ) from None
 

@@ -12,26 +12,51 @@ and same actions ⇒ bit-identical trajectory), ``reset()`` continues its stream
 means ``destroyed`` or ``located``, ``truncated`` means ``timeout`` (the server's step limit:
 no ``TimeLimit`` wrapper is needed, and the registered ids add none).
 
-Rendering: ``metadata["render_modes"]`` is ``["rgb_array"]`` only when the server lists
-``"render"`` among its capabilities (and the client's stubs have the Render RPC); otherwise it
-is empty and ``render_mode="rgb_array"`` is refused. ``render()`` returns the server's frame
-(the paper's Fig. 1 view, decoded from PNG with Pillow, the ``render`` extra) through
-:meth:`ExplorerClient.render_frame`. Frames are never drawn on the client.
+The registered ids set ``spec.max_episode_steps`` to the level's step limit (D0 400, D1 800,
+D2 2000, D3 4000), so ``gym.make`` adds Gymnasium's ``TimeLimit`` at the limit the server
+truncates at anyway; with ``custom_timing`` or a ``step_limit`` override, pass
+``max_episode_steps=`` to ``gym.make`` as well (or ``-1`` for no ``TimeLimit``).
+
+Rendering: the class's ``metadata["render_modes"]`` is ``["rgb_array"]`` (what ``gym.make``
+checks); an instance's is ``["rgb_array"]`` only when the server lists ``"render"`` among its
+capabilities (and the client's stubs have the Render RPC); otherwise it is empty and
+``render_mode="rgb_array"`` is refused. ``render()`` returns the server's frame (the paper's
+Fig. 1 view) through :meth:`ExplorerClient.render_frame`, decoded from PNG by the standard
+library (or Pillow where it is installed: faster); no extra is needed. Frames are never drawn
+on the client.
+
+Lifetime: :meth:`ExplorerEnv.close` closes the server episode (and the client and local server
+the env owns). An env that is never closed does the same when it is garbage-collected, or at
+the latest at interpreter exit (``weakref.finalize``), so episodes do not stay on the server
+until its idle timeout. After ``close()``, ``reset``/``step``/``render`` raise
+:class:`~explorer_client.errors.EnvClosed`.
+
+Pickling and ``copy.deepcopy``: an env pickles as its creation arguments and connection
+settings (address, token, TLS options, timeouts; a shared ``client=`` is replaced by a new
+connection to the same address). Unpickling connects again and creates a *new* episode with
+the same creation arguments (``address="local"`` starts a new local server). Carried: level,
+rule set, overrides, custom timing, privileged info, observation mode, dtype, creation seed,
+``render_mode`` and ``spec``. Not carried: the episode's progress and its generator state (the
+copy starts at a fresh episode: call ``reset``), nor ``np_random``. To fork an episode's exact
+state, use :meth:`ExplorerClient.snapshot` / :meth:`ExplorerClient.restore`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
+import weakref
 from typing import Any, Mapping, Sequence, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
 import numpy.typing as npt
 from gymnasium import spaces
+from gymnasium.envs.registration import EnvSpec
 
 from ._proto import explorer_pb2 as pb
 from .client import ExplorerClient, _reset_request
-from .errors import EpisodeNotFound, ExplorerError
+from .errors import EnvClosed, EpisodeNotFound, ExplorerError
 from .local_server import LocalServer
 from .observation import ObservationMode, info_dict, observation_array, observation_space
 from .types import Level, RuleSet
@@ -100,6 +125,70 @@ def connect(
         raise
 
 
+class Held:
+    """What an environment holds: its client (and whether it owns it), a local server it
+    started, its episode ids on the server and its streams. :func:`release` frees them; an env's
+    ``weakref.finalize`` holds this object, never the env, so the env can be collected."""
+
+    __slots__ = ("client", "owns_client", "server", "episode_ids", "streams")
+
+    def __init__(self, client: ExplorerClient, owns_client: bool, server: LocalServer | None) -> None:
+        self.client = client
+        self.owns_client = owns_client
+        self.server = server
+        self.episode_ids: list[str] = []
+        self.streams: list[Any] = []
+
+
+def release(held: Held) -> None:
+    """Close the streams, the episodes (or the owned client, which closes them), then the local
+    server. Runs once per env: from ``close()``, garbage collection, or interpreter exit."""
+    for stream in held.streams:
+        try:
+            stream.close()
+        except Exception:
+            pass
+    held.streams.clear()
+    client = held.client
+    if client is not None and not client.closed:
+        if held.owns_client:
+            client.close()  # closes the episodes it owns, the env's included
+        else:
+            for eid in held.episode_ids:
+                try:
+                    client.close_episode(eid, timeout=5.0)
+                except ExplorerError:
+                    pass  # already gone (evicted, server stopped): nothing to release
+    held.episode_ids.clear()
+    if held.server is not None:
+        held.server.stop()
+        held.server = None
+
+
+def reconnect_kwargs(address: str | None, client: ExplorerClient | None, client_kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    """The connection arguments a pickled env is made again with."""
+    if client is not None:
+        return {"address": client.address, **getattr(client, "_connect_kwargs", {})}
+    return {"address": address, **client_kwargs}
+
+
+def portable_spec(spec: EnvSpec | None) -> EnvSpec | None:
+    """``spec`` without a live ``client`` in its kwargs (one cannot be copied or pickled): it is
+    replaced by the client's address and connection settings, so that ``spec.make()``,
+    ``copy.deepcopy`` and pickling make a connection of their own to the same server."""
+    if spec is None or "client" not in spec.kwargs:
+        return spec
+    kwargs = dict(spec.kwargs)
+    client = kwargs.pop("client")
+    if client is not None:
+        kwargs.update(reconnect_kwargs(None, client, {}))
+    return dataclasses.replace(spec, kwargs=kwargs)
+
+
+def closed_error(what: str) -> EnvClosed:
+    return EnvClosed(f"{what}: this environment was closed; make a new one (closing released its server episode)", method=what)
+
+
 class ExplorerEnv(gym.Env[npt.NDArray[Any], npt.NDArray[Any]]):
     """One Explorer episode on a server.
 
@@ -120,7 +209,7 @@ class ExplorerEnv(gym.Env[npt.NDArray[Any], npt.NDArray[Any]]):
         timeout, token, tls, ...: passed to :class:`ExplorerClient` when ``client`` is not given.
     """
 
-    metadata: dict[str, Any] = {"render_modes": [], "render_fps": 4}
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 4}
 
     def __init__(
         self,
@@ -139,8 +228,16 @@ class ExplorerEnv(gym.Env[npt.NDArray[Any], npt.NDArray[Any]]):
         **client_kwargs: Any,
     ) -> None:
         super().__init__()
-        self._client, self._owns_client, self._server = connect(address, client, client_kwargs)
-        self.episode_id: str | None = None
+        self._spec: EnvSpec | None = None
+        self._closed = False
+        self._init_kwargs: dict[str, Any] = {
+            "level": level, "rule_set": rule_set, "overrides": overrides, "custom_timing": custom_timing,
+            "privileged_info": privileged_info, "observation": observation, "dtype": dtype, "seed": seed,
+            "render_mode": render_mode, **reconnect_kwargs(address, client, client_kwargs),
+        }
+        self._client, self._owns_client, server = connect(address, client, client_kwargs)
+        self._held = Held(self._client, self._owns_client, server)
+        self._finalizer = weakref.finalize(self, release, self._held)
         try:
             modes = render_modes_of(self._client)
             self.metadata = {**type(self).metadata, "render_modes": modes}
@@ -149,11 +246,6 @@ class ExplorerEnv(gym.Env[npt.NDArray[Any], npt.NDArray[Any]]):
                     f"render_mode={render_mode!r} is not available: this server offers "
                     f"{modes or 'no rendering'} (its capabilities lack 'render')"
                 )
-            if render_mode == "rgb_array":
-                try:
-                    import PIL  # noqa: F401
-                except ImportError as e:
-                    raise ImportError("render_mode='rgb_array' needs Pillow: pip install 'explorer-client[render]'") from e
             self.render_mode = render_mode
             self._mode: ObservationMode = observation
             self._dtype = np.dtype(dtype)
@@ -172,10 +264,44 @@ class ExplorerEnv(gym.Env[npt.NDArray[Any], npt.NDArray[Any]]):
             self.close()
             raise
         self._step_stream = self._client._lockstep("Step")
+        self._held.streams.append(self._step_stream)
+
+    @property
+    def episode_id(self) -> str | None:
+        """The server's id of the current episode; ``None`` once closed."""
+        ids = self._held.episode_ids
+        return ids[0] if ids else None
+
+    @episode_id.setter
+    def episode_id(self, value: str | None) -> None:
+        self._held.episode_ids[:] = [] if value is None else [value]
+
+    @property
+    def _server(self) -> LocalServer | None:
+        return self._held.server
 
     @property
     def client(self) -> ExplorerClient:
         return self._client
+
+    @property
+    def spec(self) -> EnvSpec | None:
+        """The ``EnvSpec`` ``gym.make`` gave this env; a shared ``client=`` in its kwargs is
+        replaced by that client's address and connection settings (see :func:`portable_spec`)."""
+        return self._spec
+
+    @spec.setter
+    def spec(self, value: EnvSpec | None) -> None:
+        self._spec = portable_spec(value)
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"init": dict(self._init_kwargs), "spec": self.spec}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        kwargs = dict(state["init"])
+        level = kwargs.pop("level")
+        type(self).__init__(self, level, **kwargs)
+        self.spec = state.get("spec")
 
     def _observation(self, msg: Any) -> npt.NDArray[np.floating[Any]]:
         return observation_array(msg, self._mode, self._v_max, self._dtype)
@@ -188,6 +314,10 @@ class ExplorerEnv(gym.Env[npt.NDArray[Any], npt.NDArray[Any]]):
         ``options`` is accepted for API compatibility; no option is defined yet, and an unknown
         one is an error rather than silently ignored.
         """
+        if self._closed:
+            raise closed_error("reset")
+        if isinstance(seed, np.integer):
+            seed = int(seed)  # e.g. an info["seed"] (a numpy.uint64) given back
         super().reset(seed=seed)
         if options:
             raise ValueError(f"ExplorerEnv.reset has no options; got {sorted(options)}")
@@ -214,6 +344,8 @@ class ExplorerEnv(gym.Env[npt.NDArray[Any], npt.NDArray[Any]]):
     ) -> tuple[npt.NDArray[np.floating[Any]], SupportsFloat, bool, bool, dict[str, Any]]:
         """One operating cycle. Stepping an ended episode raises
         :class:`~explorer_client.errors.FailedPrecondition` until :meth:`reset`."""
+        if self._closed:
+            raise closed_error("step")
         # The server checks the action (two finite values) and refuses it in its own words.
         request = pb.StepRequest(episode_id=self.episode_id, action=np.asarray(action, dtype=np.float64).reshape(-1).tolist())
         r = self._client._call("Step", self._step_stream, request, self._client.timeout).result
@@ -228,28 +360,18 @@ class ExplorerEnv(gym.Env[npt.NDArray[Any], npt.NDArray[Any]]):
 
     def render(self) -> npt.NDArray[np.uint8] | None:
         """The server's RGB frame when ``render_mode == "rgb_array"``; ``None`` otherwise."""
+        if self._closed:
+            raise closed_error("render")
         if self.render_mode is None:
             return None
         assert self.episode_id is not None
         return self._client.render_frame(self.episode_id)
 
     def close(self) -> None:
-        """Close the episode on the server, then the client and local server this env owns."""
-        stream = getattr(self, "_step_stream", None)
-        if stream is not None:
-            stream.close()
-        client = getattr(self, "_client", None)
-        if client is not None and not client.closed:
-            if self.episode_id is not None and not self._owns_client:
-                try:
-                    client.close_episode(self.episode_id, timeout=5.0)
-                except ExplorerError:
-                    pass  # already gone (evicted, server stopped): nothing to release
-            if self._owns_client:
-                client.close()  # closes the episodes it owns, this one included
-        self.episode_id = None
-        server = getattr(self, "_server", None)
-        if server is not None:
-            server.stop()
-            self._server = None
+        """Close the episode on the server, then the client and local server this env owns
+        (idempotent; later ``reset``/``step``/``render`` raise ``EnvClosed``)."""
+        self._closed = True
+        finalizer = getattr(self, "_finalizer", None)
+        if finalizer is not None:
+            finalizer()  # runs release() once, and detaches it from garbage collection
         super().close()

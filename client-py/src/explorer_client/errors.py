@@ -8,7 +8,7 @@ episode that already ended — instead of inspecting ``grpc.RpcError``.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Iterator, Sequence
 
 import grpc
 
@@ -24,6 +24,7 @@ __all__ = [
     "Unavailable",
     "Unimplemented",
     "ServerError",
+    "EnvClosed",
     "from_rpc_error",
     "error_reply",
 ]
@@ -36,16 +37,31 @@ class ExplorerError(Exception):
         message: the server's message (``grpc`` status details), verbatim.
         code: the gRPC status code.
         method: the RPC that failed, e.g. ``"Step"``; empty when unknown.
+        field_violations: the server's ``google.rpc.BadRequest`` field violations (unary
+            calls) or the stream ``Error``'s ``field_violations``, as ``(field, description)``
+            pairs, e.g. ``[("overrides.located_after", "must be ≥ 1")]``; empty when the
+            error names no field.
     """
 
     code: grpc.StatusCode = grpc.StatusCode.UNKNOWN
 
-    def __init__(self, message: str, *, code: grpc.StatusCode | None = None, method: str = "") -> None:
+    def __init__(
+        self,
+        message: str,
+        *,
+        code: grpc.StatusCode | None = None,
+        method: str = "",
+        field_violations: Sequence[tuple[str, str]] = (),
+    ) -> None:
         super().__init__(message)
         self.message = message
         if code is not None:
             self.code = code
         self.method = method
+        self.field_violations: list[tuple[str, str]] = [(str(f), str(d)) for f, d in field_violations]
+
+    def __reduce__(self) -> Any:
+        return (_rebuild, (type(self), self.message, self.code, self.method, self.field_violations))
 
     def __str__(self) -> str:
         where = f"{self.method}: " if self.method else ""
@@ -111,6 +127,87 @@ class ServerError(ExplorerError):
     """Any other status (INTERNAL, UNKNOWN, ...): a fault on the server's side."""
 
 
+class EnvClosed(ExplorerError, RuntimeError):
+    """The environment was closed: ``reset``, ``step`` and ``render`` after ``close()`` raise
+    this (raised by the client, no RPC is made)."""
+
+    code = grpc.StatusCode.CANCELLED
+
+
+def _rebuild(cls: type[ExplorerError], message: str, code: grpc.StatusCode, method: str, violations: Any) -> ExplorerError:
+    return cls(message, code=code, method=method, field_violations=violations)
+
+
+_BAD_REQUEST_URL = "type.googleapis.com/google.rpc.BadRequest"
+
+
+def _fields(buf: bytes) -> Iterator[tuple[int, int, Any]]:
+    """(field number, wire type, value) of a serialized protobuf message: varints as ints,
+    length-delimited fields as bytes (enough for google.rpc.Status, Any and BadRequest)."""
+    pos, n = 0, len(buf)
+
+    def varint() -> int:
+        nonlocal pos
+        shift = result = 0
+        while True:
+            b = buf[pos]
+            pos += 1
+            result |= (b & 0x7F) << shift
+            if not b & 0x80:
+                return result
+            shift += 7
+
+    while pos < n:
+        key = varint()
+        number, wire = key >> 3, key & 7
+        if wire == 0:
+            yield number, wire, varint()
+        elif wire == 2:
+            size = varint()
+            yield number, wire, buf[pos : pos + size]
+            pos += size
+        elif wire == 1:
+            pos += 8
+        elif wire == 5:
+            pos += 4
+        else:
+            raise ValueError(f"unsupported wire type {wire}")
+
+
+def parse_status_details(details: bytes) -> list[tuple[str, str]]:
+    """The field violations of a serialized ``google.rpc.Status`` (the ``grpc-status-details-bin``
+    trailer): its ``google.rpc.BadRequest`` details' ``(field, description)`` pairs."""
+    out: list[tuple[str, str]] = []
+    try:
+        for number, wire, value in _fields(details):
+            if number != 3 or wire != 2:  # Status.details: repeated Any
+                continue
+            any_fields = {k: v for k, w, v in _fields(value) if w == 2}
+            if any_fields.get(1, b"").decode() != _BAD_REQUEST_URL:
+                continue
+            for k, w, violation in _fields(any_fields.get(2, b"")):
+                if k == 1 and w == 2:  # BadRequest.field_violations
+                    fv = {k2: v2 for k2, w2, v2 in _fields(violation) if w2 == 2}
+                    out.append((fv.get(1, b"").decode(), fv.get(2, b"").decode()))
+    except (IndexError, ValueError, UnicodeDecodeError):
+        return out  # malformed details: keep what was read; the message still says it all
+    return out
+
+
+def _trailing_violations(err: Any) -> list[tuple[str, str]]:
+    trailing = getattr(err, "trailing_metadata", None)
+    if not callable(trailing):
+        return []
+    try:
+        metadata = trailing() or ()
+    except Exception:
+        return []
+    for key, value in metadata:
+        if key == "grpc-status-details-bin" and isinstance(value, bytes):
+            return parse_status_details(value)
+    return []
+
+
 _BY_CODE: dict[grpc.StatusCode, type[ExplorerError]] = {
     cls.code: cls
     for cls in (
@@ -144,11 +241,12 @@ def from_rpc_error(err: grpc.RpcError, method: str = "") -> ExplorerError:
     details = details_fn() if callable(details_fn) else None
     message = details if details else str(err)
     cls = _BY_CODE.get(code, ServerError)
-    return cls(message, code=code, method=method)
+    return cls(message, code=code, method=method, field_violations=_trailing_violations(err))
 
 
 def error_reply(error: Any, method: str = "") -> ExplorerError:
     """The :class:`ExplorerError` for an error reply inside a stream (the protocol's
     ``Error`` message: a status code and the server's message)."""
     code = status_code(error.code)
-    return _BY_CODE.get(code, ServerError)(error.message, code=code, method=method)
+    violations = [(v.field, v.description) for v in getattr(error, "field_violations", ())]
+    return _BY_CODE.get(code, ServerError)(error.message, code=code, method=method, field_violations=violations)

@@ -93,7 +93,12 @@ def observation_array(msg: Any, mode: ObservationMode, v_max: float, dtype: np.d
 
 def info_dict(episode_id: str, obs: pb.Observation, info: pb.StepInfo) -> dict[str, Any]:
     """The Gymnasium info of a step or a reset: flat scalars (so that vector environments can
-    stack them), plus the privileged truth when the episode has it."""
+    stack them), plus the privileged truth when the episode has it.
+
+    ``info["seed"]`` is a ``numpy.uint64`` (the server's seed, 0 … 2**64 - 1, exactly): it
+    compares equal to the int, ``int(info["seed"])`` gives the Python int, ``reset(seed=...)``
+    takes it back, and Gymnasium's ``SyncVectorEnv``/``AsyncVectorEnv`` stack it into a uint64
+    array, as :class:`~explorer_client.vector_env.ExplorerVectorEnv` does."""
     rt = info.reward_terms
     out: dict[str, Any] = {
         "episode_id": episode_id,
@@ -106,7 +111,9 @@ def info_dict(episode_id: str, obs: pb.Observation, info: pb.StepInfo) -> dict[s
         "reward_boundary": rt.boundary,
         "reward_tracking": rt.tracking,
         "reward_sacrifice": rt.sacrifice,
-        "seed": info.seed,
+        # The server's u64 seed as a numpy.uint64: exact, and Gymnasium's vector envs stack it
+        # into a uint64 array (a Python int ≥ 2**63 overflows the int64 array they would make).
+        "seed": np.uint64(info.seed),
         "rule_set": RULE_SET_LABELS[info.rule_set],
         "collision_sampling": SAMPLING_LABELS[info.collision_sampling],
     }

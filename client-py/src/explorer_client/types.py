@@ -349,15 +349,20 @@ class Frame:
     """The step of the episode the frame shows."""
 
     def to_rgb(self) -> npt.NDArray[np.uint8]:
-        """The frame as an (height, width, 3) uint8 array (needs Pillow: the ``render`` extra)."""
+        """The frame as an (height, width, 3) uint8 array. Decoded with Pillow where it is
+        installed (the ``render`` extra, faster), else by :mod:`explorer_client._png` (the
+        standard library and NumPy): no extra is needed."""
         try:
             from PIL import Image
-        except ImportError as e:
-            raise ImportError("decoding frames needs Pillow: pip install 'explorer-client[render]'") from e
-        import io
+        except ImportError:
+            from ._png import decode_png_rgb
 
-        with Image.open(io.BytesIO(self.png)) as image:
-            rgb = np.asarray(image.convert("RGB"), dtype=np.uint8)
+            rgb = decode_png_rgb(self.png)
+        else:
+            import io
+
+            with Image.open(io.BytesIO(self.png)) as image:
+                rgb = np.asarray(image.convert("RGB"), dtype=np.uint8)
         if rgb.shape != (self.height, self.width, 3):
             raise ValueError(f"the PNG is {rgb.shape[1]}x{rgb.shape[0]}, the reply says {self.width}x{self.height}")
         return rgb

@@ -26,6 +26,14 @@ server, in the mode of the same name, so no extra round trip is needed:
     :class:`~explorer_client.errors.FailedPrecondition` (and steps none: StepBatch is all or
     nothing); reset ended sub-envs with ``reset(options={"reset_mask": mask})``.
 
+Beyond ``reset``/``step``/``close``, the env has Gymnasium's ``VectorEnv`` methods ``render``
+(a tuple of the sub-envs' server frames with ``render_mode="rgb_array"``), ``call``,
+``get_attr`` and ``set_attr`` (over per-sub-env views: ``episode_id``, ``render``, the single
+spaces, ``metadata``, ``render_mode``, ``spec``, and any attribute ``set_attr`` stored). Closing,
+garbage collection, pickling and ``EnvClosed`` after ``close()`` work as for
+:class:`~explorer_client.env.ExplorerEnv`; a pickled vector env comes back with ``num_envs`` new
+episodes of the same arguments.
+
 ``infos`` follow Gymnasium's vector convention: each key of the single env's info maps to an
 array over sub-envs, with a boolean mask under ``"_" + key``.
 
@@ -40,6 +48,7 @@ form (``episode_ids`` and ``actions``, no message per item) for servers with the
 
 from __future__ import annotations
 
+import weakref
 from typing import Any, Literal, Mapping, Sequence
 
 import numpy as np
@@ -50,7 +59,17 @@ from gymnasium.vector.utils import batch_space
 
 from ._proto import explorer_pb2 as pb
 from .client import ExplorerClient
-from .env import connect, creation_args, render_modes_of, warn_recreated
+from .env import (
+    Held,
+    closed_error,
+    connect,
+    creation_args,
+    portable_spec,
+    reconnect_kwargs,
+    release,
+    render_modes_of,
+    warn_recreated,
+)
 from .errors import EpisodeNotFound, ExplorerError
 from .local_server import LocalServer
 from .observation import OUTCOME_LABELS, SAMPLING_LABELS, ObservationMode, observation_space
@@ -385,8 +404,14 @@ class ExplorerVectorEnv(VectorEnv[npt.NDArray[np.floating[Any]], npt.NDArray[np.
             :class:`~explorer_client.env.ExplorerEnv`, the same for every sub-env.
         autoreset_mode: see the module's documentation (a ``gymnasium.vector.AutoresetMode``
             or its value ``"NextStep"``, ``"SameStep"``, ``"Disabled"``).
+        render_mode: ``None``, or ``"rgb_array"`` where the server renders (``render()`` then
+            returns one frame per sub-env).
+        max_episode_steps: what ``gym.make_vec`` passes from the id's spec; the server's step
+            limit truncates, so it must equal the episodes' step limit (``None``: unchecked).
         address, client, **client_kwargs: as :class:`~explorer_client.env.ExplorerEnv`.
     """
+
+    metadata: dict[str, Any] = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": ["rgb_array"]}
 
     def __init__(
         self,
@@ -404,8 +429,10 @@ class ExplorerVectorEnv(VectorEnv[npt.NDArray[np.floating[Any]], npt.NDArray[np.
         dtype: type[np.floating[Any]] = np.float32,
         infos: InfoLevel = "full",
         render_mode: str | None = None,
+        max_episode_steps: int | None = None,
         **client_kwargs: Any,
     ) -> None:
+        self.closed = True  # until the episodes exist: close() then has nothing to do twice
         if infos not in ("full", "lean"):
             raise ValueError(f"infos must be 'full' or 'lean', got {infos!r}")
         if num_envs < 1:
@@ -414,17 +441,27 @@ class ExplorerVectorEnv(VectorEnv[npt.NDArray[np.floating[Any]], npt.NDArray[np.
         self.num_envs = num_envs
         self.autoreset_mode = mode
         self._server_mode = _SERVER_MODE[mode]
-        self._client, self._owns_client, self._server = connect(address, client, client_kwargs)
-        self.episode_ids: list[str] = []
+        self._init_kwargs: dict[str, Any] = {
+            "num_envs": num_envs, "level": level, "autoreset_mode": mode, "rule_set": rule_set,
+            "overrides": overrides, "custom_timing": custom_timing, "privileged_info": privileged_info,
+            "observation": observation, "dtype": dtype, "infos": infos, "render_mode": render_mode,
+            "max_episode_steps": max_episode_steps, **reconnect_kwargs(address, client, client_kwargs),
+        }
+        self._client, self._owns_client, server = connect(address, client, client_kwargs)
+        self._held = Held(self._client, self._owns_client, server)
+        self._finalizer = weakref.finalize(self, release, self._held)
+        self.episode_ids: list[str] = self._held.episode_ids
+        self._sub_attrs: list[dict[str, Any]] = [{} for _ in range(num_envs)]
         self.closed = False
         try:
             modes = render_modes_of(self._client)
-            if render_mode is not None:
+            if render_mode is not None and render_mode not in modes:
                 raise ValueError(
-                    f"render_mode={render_mode!r} is not available for the vector env (server offers {modes or 'no rendering'})"
+                    f"render_mode={render_mode!r} is not available: this server offers "
+                    f"{modes or 'no rendering'} (its capabilities lack 'render')"
                 )
-            self.render_mode = None
-            self.metadata = {"autoreset_mode": mode, "render_modes": []}
+            self.render_mode = render_mode
+            self.metadata = {"autoreset_mode": mode, "render_modes": modes}
             server_info = self._client.server_info()
             limits = server_info.limits
             capabilities = set(server_info.capabilities)
@@ -437,6 +474,12 @@ class ExplorerVectorEnv(VectorEnv[npt.NDArray[np.floating[Any]], npt.NDArray[np.
                 self.episode_ids.append(description.episode_id)
             assert description is not None
             self.description = description
+            step_limit = int(description.parameters["step_limit"])
+            if max_episode_steps is not None and max_episode_steps not in (-1, step_limit):
+                raise ValueError(
+                    f"max_episode_steps={max_episode_steps}, but the server truncates these episodes at "
+                    f"step {step_limit}: change the step limit with custom_timing or overrides instead"
+                )
             self._v_max = float(description.parameters["v_max"])
             self._mode: ObservationMode = observation
             self._dtype = np.dtype(dtype)
@@ -461,6 +504,7 @@ class ExplorerVectorEnv(VectorEnv[npt.NDArray[np.floating[Any]], npt.NDArray[np.
         self._packed = "batch_packed" in capabilities
         self._make_codec()
         self._step_batch_stream = self._client._lockstep("StepBatch")
+        self._held.streams.append(self._step_batch_stream)
         self._obs = np.zeros((num_envs, *self.single_observation_space.shape), dtype=self._dtype)
 
     def _make_codec(self) -> None:
@@ -519,6 +563,8 @@ class ExplorerVectorEnv(VectorEnv[npt.NDArray[np.floating[Any]], npt.NDArray[np.
         ``seed``: an int seeds sub-env i with ``seed + i``; a list gives one seed (or ``None``)
         per sub-env; ``None`` continues every generator's stream.
         """
+        if self.closed:
+            raise closed_error("reset")
         super().reset(seed=seed if isinstance(seed, int) or seed is None else None)
         n = self.num_envs
         if seed is None:
@@ -553,6 +599,8 @@ class ExplorerVectorEnv(VectorEnv[npt.NDArray[np.floating[Any]], npt.NDArray[np.
         npt.NDArray[np.floating[Any]], npt.NDArray[np.float64], npt.NDArray[np.bool_], npt.NDArray[np.bool_], dict[str, Any]
     ]:
         """Step every sub-env with its row of ``actions`` (shape ``(num_envs, 2)``)."""
+        if self.closed:
+            raise closed_error("step")
         acts = np.asarray(actions, dtype=np.float64)
         n = self.num_envs
         if acts.shape != (n, 2):
@@ -586,23 +634,116 @@ class ExplorerVectorEnv(VectorEnv[npt.NDArray[np.floating[Any]], npt.NDArray[np.
             infos["_final_info"] = ended.copy()
         return obs.copy(), rewards, terminated, truncated, infos
 
+    @property
+    def _server(self) -> LocalServer | None:
+        return self._held.server
+
+    def render(self) -> tuple[npt.NDArray[np.uint8], ...] | None:
+        """The server's RGB frame of each sub-env (a tuple, as ``SyncVectorEnv.render``) when
+        ``render_mode == "rgb_array"``; ``None`` otherwise."""
+        if self.closed:
+            raise closed_error("render")
+        if self.render_mode is None:
+            return None
+        return tuple(self._client.render_frame(eid) for eid in self.episode_ids)
+
+    def _sub_env(self, i: int) -> "_SubEnv":
+        return _SubEnv(self, i)
+
+    def get_attr(self, name: str) -> tuple[Any, ...]:
+        """Attribute ``name`` of each sub-env (see :class:`_SubEnv` for what a sub-env has)."""
+        return tuple(getattr(self._sub_env(i), name) for i in range(self.num_envs))
+
+    def call(self, name: str, *args: Any, **kwargs: Any) -> tuple[Any, ...]:
+        """Call method ``name`` of each sub-env with ``args``/``kwargs``, or read it where it
+        is not callable (Gymnasium's ``SyncVectorEnv.call``)."""
+        out = []
+        for i in range(self.num_envs):
+            value = getattr(self._sub_env(i), name)
+            out.append(value(*args, **kwargs) if callable(value) else value)
+        return tuple(out)
+
+    def set_attr(self, name: str, values: list[Any] | tuple[Any, ...] | Any) -> None:
+        """Set attribute ``name`` of each sub-env: ``values`` one per sub-env (a list or tuple
+        of ``num_envs``) or one value for all. The attributes are the client's (stored per
+        sub-env, read back by ``get_attr``); the built-in ones (``episode_id``, spaces, ...)
+        cannot be set."""
+        if not isinstance(values, (list, tuple)):
+            values = [values for _ in range(self.num_envs)]
+        if len(values) != self.num_envs:
+            raise ValueError(f"values has length {len(values)}; num_envs={self.num_envs}")
+        if name in _SubEnv.BUILT_IN:
+            raise AttributeError(f"sub-env attribute {name!r} is the server's and cannot be set")
+        for attrs, value in zip(self._sub_attrs, values):
+            attrs[name] = value
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"init": dict(self._init_kwargs), "spec": portable_spec(self.spec), "sub_attrs": self._sub_attrs}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        kwargs = dict(state["init"])
+        num_envs = kwargs.pop("num_envs")
+        type(self).__init__(self, num_envs, **kwargs)
+        self.spec = state.get("spec")
+        self._sub_attrs = [dict(a) for a in state.get("sub_attrs", self._sub_attrs)]
+
     def close_extras(self, **kwargs: Any) -> None:
         """Close the sub-episodes, then the client and local server this env owns."""
-        stream = getattr(self, "_step_batch_stream", None)
-        if stream is not None:
-            stream.close()
-        client = getattr(self, "_client", None)
-        if client is not None and not client.closed:
-            if self._owns_client:
-                client.close()
-            else:
-                for eid in getattr(self, "episode_ids", []):
-                    try:
-                        client.close_episode(eid, timeout=5.0)
-                    except ExplorerError:
-                        pass  # already gone (evicted, server stopped): nothing to release
-        self.episode_ids = []
-        server: LocalServer | None = getattr(self, "_server", None)
-        if server is not None:
-            server.stop()
-            self._server = None
+        finalizer = getattr(self, "_finalizer", None)
+        if finalizer is not None:
+            finalizer()  # release() once, detached from garbage collection
+
+
+class _SubEnv:
+    """Sub-env ``i`` of an :class:`ExplorerVectorEnv`, as ``get_attr``/``call`` see it."""
+
+    BUILT_IN = frozenset(
+        {"episode_id", "render", "observation_space", "action_space", "metadata", "render_mode", "spec", "description", "client"}
+    )
+
+    def __init__(self, vec: ExplorerVectorEnv, i: int) -> None:
+        self._vec = vec
+        self._i = i
+
+    @property
+    def episode_id(self) -> str:
+        return self._vec.episode_ids[self._i]
+
+    @property
+    def observation_space(self) -> spaces.Space[Any]:
+        return self._vec.single_observation_space
+
+    @property
+    def action_space(self) -> spaces.Space[Any]:
+        return self._vec.single_action_space
+
+    @property
+    def metadata(self) -> dict[str, Any]:
+        return self._vec.metadata
+
+    @property
+    def render_mode(self) -> str | None:
+        return self._vec.render_mode
+
+    @property
+    def spec(self) -> Any:
+        return self._vec.spec
+
+    @property
+    def description(self) -> Any:
+        return self._vec.description
+
+    @property
+    def client(self) -> ExplorerClient:
+        return self._vec.client
+
+    def render(self) -> npt.NDArray[np.uint8] | None:
+        if self._vec.render_mode is None:
+            return None
+        return self._vec.client.render_frame(self.episode_id)
+
+    def __getattr__(self, name: str) -> Any:
+        attrs = self._vec._sub_attrs[self._i]
+        if name in attrs:
+            return attrs[name]
+        raise AttributeError(f"sub-env {self._i} of ExplorerVectorEnv has no attribute {name!r}")

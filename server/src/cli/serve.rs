@@ -8,7 +8,9 @@ use std::time::Duration;
 use clap::Args;
 
 use super::CliError;
-use crate::service::{self, Limits, ServerConfig, Service, TlsPem, TransportLimits};
+use crate::service::{
+    self, Limits, ServerConfig, Service, TlsPem, TransportLimits, REPLY_ITEM_BYTES,
+};
 use crate::web::{self, WebState};
 
 /// Raw flags of `serve`.
@@ -197,9 +199,7 @@ impl TryFrom<ServeArgs> for ServeSettings {
                 a.max_message_bytes
             )));
         }
-        // A full reply item (transition and same-step reset) stays under this many bytes, so
-        // that a batch at the cap always fits the message limit.
-        const REPLY_ITEM_BYTES: usize = 640;
+        // A batch at the cap always fits the message limit.
         if a.max_batch.saturating_mul(REPLY_ITEM_BYTES) > a.max_message_bytes {
             return Err(CliError::Flag(format!(
                 "--max-batch {} needs --max-message-bytes >= {} ({REPLY_ITEM_BYTES} bytes per reply item), got {}",

@@ -10,7 +10,7 @@ use explorer_proto::v1 as pb;
 use tonic::{Request, Response, Status, Streaming};
 use tracing::Instrument;
 
-use super::state::ServiceState;
+use super::state::{Reply, ServiceState};
 use super::status::ServiceError;
 use super::stream::{self, StepStream};
 
@@ -39,7 +39,7 @@ impl ExplorerService {
 
     /// Runs one call: a span tagged with the episode id, the latency histogram, the error
     /// counter, and the conversion of the error into its status.
-    async fn call<T: prost::Message>(
+    async fn call<T: Reply>(
         &self,
         method: &'static str,
         episode_id: &str,

@@ -35,5 +35,5 @@ pub use prom_metrics::{code_name, PromMetrics, METHODS};
 pub use server::{
     run, shutdown_signal, ServeError, ServerConfig, Service, TlsPem, TransportLimits,
 };
-pub use state::{Limits, ServiceState};
+pub use state::{Limits, Reply, ServiceState, REPLY_ITEM_BYTES};
 pub use status::ServiceError;

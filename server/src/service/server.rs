@@ -76,7 +76,7 @@ impl TransportLimits {
         stream_window_bytes: 1 << 20,
         connection_window_bytes: 4 << 20,
         max_concurrent_streams: 64,
-        stream_queue: 8,
+        stream_queue: 32,
     };
 }
 

@@ -49,6 +49,56 @@ impl Limits {
     pub const DEFAULT_IDLE_TIMEOUT_SECONDS: f64 = 600.0;
 }
 
+/// The most bytes one item of a StepBatch reply takes: a full transition and the same-step
+/// reset after it, with their episode id (a column row takes less). `serve` checks that a
+/// batch at the cap fits the message limit with it.
+pub const REPLY_ITEM_BYTES: usize = 640;
+
+/// A reply message, with an upper bound of its encoded size where one is cheap.
+pub trait Reply: prost::Message {
+    /// At most this many bytes, when known without encoding.
+    fn bound(&self) -> Option<usize> {
+        None
+    }
+}
+
+macro_rules! replies_without_bound {
+    ($($t:ty),* $(,)?) => {
+        $(impl Reply for $t {})*
+    };
+}
+
+replies_without_bound!(
+    pb::GetServerInfoResponse,
+    pb::CreateEpisodeResponse,
+    pb::ResetResponse,
+    pb::StepResponse,
+    pb::ObserveResponse,
+    pb::SnapshotResponse,
+    pb::RestoreResponse,
+    pb::GetStateResponse,
+    pb::CloseEpisodeResponse,
+    pb::ListEpisodesResponse,
+    pb::RenderResponse,
+);
+
+impl Reply for pb::StepBatchResponse {
+    fn bound(&self) -> Option<usize> {
+        let rows = |c: &Option<pb::BatchColumns>| c.as_ref().map_or(0, |c| c.rows as usize);
+        let items = self.results.len() + rows(&self.columns) + rows(&self.resets);
+        Some(items.saturating_mul(REPLY_ITEM_BYTES).saturating_add(1024))
+    }
+}
+
+impl Reply for pb::StreamStepsResponse {
+    fn bound(&self) -> Option<usize> {
+        match &self.response {
+            Some(Out::StepBatch(r)) => r.bound().map(|b| b.saturating_add(64)),
+            _ => None,
+        }
+    }
+}
+
 /// The capabilities every server has (`GetServerInfo.capabilities`); "auth" and "tls" are
 /// added when configured.
 const CAPABILITIES: [&str; 13] = [
@@ -123,8 +173,14 @@ impl ServiceState {
 
     /// `reply` if it fits the message limit; a reply that would not gets RESOURCE_EXHAUSTED
     /// naming the limit (tonic's own encoder would fail it with OUT_OF_RANGE, after the fact).
-    pub fn fits<T: prost::Message>(&self, reply: T) -> Result<T, ServiceError> {
-        let (len, limit) = (reply.encoded_len(), self.limits.max_message_bytes);
+    pub fn fits<T: Reply>(&self, reply: T) -> Result<T, ServiceError> {
+        let limit = self.limits.max_message_bytes;
+        // A batch's reply is bounded by its item count: measure it only when the bound does
+        // not settle it (encoding the length of a large reply costs a pass over it).
+        if reply.bound().is_some_and(|bound| bound <= limit) {
+            return Ok(reply);
+        }
+        let len = reply.encoded_len();
         if len > limit {
             return Err(ServiceError::ReplyTooLarge { len, limit });
         }
