@@ -1,4 +1,4 @@
-"""WR and PMC (SPEC.md Sec. 10) over finished episodes, for the examples."""
+"""WR and PMC (docs/model.md Sec. 10) over finished episodes, for the examples."""
 
 from __future__ import annotations
 

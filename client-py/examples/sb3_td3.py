@@ -8,7 +8,7 @@ The environment is the registered ``Explorer-D0-v1`` (Eq. 20's 9-vector, actions
 served by a local server that the script starts (or ``--address``). TD3 with Gaussian action
 noise as in the paper's setting of a deterministic actor; a few minutes of training is far from
 the paper's hours, so expect WR well below Table 4's trained 71 % — the point is the plumbing.
-Evaluation runs the deterministic policy on fresh seeds and reports WR and PMC (SPEC.md Sec. 10).
+Evaluation runs the deterministic policy on fresh seeds and reports WR and PMC (docs/model.md Sec. 10).
 """
 
 from __future__ import annotations

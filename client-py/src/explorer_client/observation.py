@@ -8,7 +8,7 @@ Two layouts:
 ``"rich"``
     14 values: the 9-vector, then ``target_tracked`` (1.0 or 0.0), own velocity / V_max
     (3 values, OXYZ), and the track's ζ (0.0 without a track). The flag and ζ make the
-    no-track convention of the 9-vector explicit (SPEC.md Sec. 7: nothing may be inferred from
+    no-track convention of the 9-vector explicit (docs/model.md Sec. 7: nothing may be inferred from
     its zeros), and own velocity is otherwise only recoverable while no track exists.
 
 The Box bounds are the server's spec widened by :data:`BOUND_TOLERANCE`: the server derives the

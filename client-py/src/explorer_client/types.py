@@ -162,7 +162,7 @@ class Track:
 
 @dataclass(frozen=True, slots=True)
 class Observation:
-    """What the attacker observes (SPEC.md Sec. 7)."""
+    """What the attacker observes (docs/model.md Sec. 7)."""
 
     vector: Float64Array
     """The normalized 9-vector of Eq. 20 (float64)."""

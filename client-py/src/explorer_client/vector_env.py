@@ -86,7 +86,7 @@ _SERVER_MODE: dict[AutoresetMode, AutoReset] = {
 
 InfoLevel = Literal["full", "lean"]
 LEAN_KEYS: tuple[str, ...] = ("step", "outcome", "detection_steps")
-"""The info keys of ``infos="lean"``: what WR and PMC bookkeeping needs (SPEC.md Sec. 10)."""
+"""The info keys of ``infos="lean"``: what WR and PMC bookkeeping needs (docs/model.md Sec. 10)."""
 
 
 _COLUMNS: dict[str, tuple[type[np.generic], int]] = {
