@@ -7,7 +7,8 @@
 #   DIR/eval/<baseline>-<level>.json                  random, lawnmower, oracle, once per level
 #   DIR/table4.md, DIR/mar_<level>.png, DIR/bha_<level>.png   `explorer-agent report` over all
 #
-#   agent/scripts/collect-results.sh docs/results/agent-60min
+#   agent/scripts/collect-results.sh out/agent-60min      # then copy the summaries (table4.md,
+#                                                        # the plots) to docs/results/<name>/
 #
 # Run it after the jobs have ended. Environment: BIN (the agent binary, default
 # target/release/explorer-agent).

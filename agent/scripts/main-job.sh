@@ -4,7 +4,7 @@
 # and write the Table-4-style summary and the MAR/BHA curves.
 #
 #   agent/scripts/main-job.sh                 # 5 minutes of training, tuned preset
-#   MINUTES=60 PRESET=paper OUT=docs/results/d0-paper agent/scripts/main-job.sh
+#   MINUTES=60 PRESET=paper OUT=out/d0-paper agent/scripts/main-job.sh
 #
 # Environment: MINUTES (training budget, default 5), PRESET (paper|tuned, default tuned),
 # LEVEL (d0..d3, default d0), EPISODES (evaluation episodes, default 1000), SEED (default 1),
