@@ -5,15 +5,10 @@ use explorer_model::ACTION_LEN;
 
 use super::WireError;
 
-/// A validated action. `field` is the request path of the action (`action`,
-/// `items[4].action`, …) for the error.
-pub fn parse_action(values: &[f64], field: &str) -> Result<[f64; ACTION_LEN], WireError> {
-    parse_action_at(values, || field.to_owned())
-}
-
-/// [`parse_action`] with the field's path built only on error (for batches, where building
-/// it for every item would cost more than the check).
-pub fn parse_action_at(
+/// A validated action. `field` builds the request path of the action (`action`,
+/// `items[4].action`, …) for the error; it is called only on error, so that the path of a
+/// valid action costs nothing.
+pub fn parse_action(
     values: &[f64],
     field: impl Fn() -> String,
 ) -> Result<[f64; ACTION_LEN], WireError> {
@@ -85,13 +80,16 @@ mod tests {
 
     #[test]
     fn actions_need_two_finite_values() {
-        assert_eq!(parse_action(&[0.5, -2.0], "action"), Ok([0.5, -2.0]));
         assert_eq!(
-            field(parse_action(&[0.5], "items[2].action").unwrap_err()),
+            parse_action(&[0.5, -2.0], || "action".into()),
+            Ok([0.5, -2.0])
+        );
+        assert_eq!(
+            field(parse_action(&[0.5], || "items[2].action".into()).unwrap_err()),
             "items[2].action"
         );
         assert_eq!(
-            field(parse_action(&[0.5, f64::INFINITY], "action").unwrap_err()),
+            field(parse_action(&[0.5, f64::INFINITY], || "action".into()).unwrap_err()),
             "action[1]"
         );
     }

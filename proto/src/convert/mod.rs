@@ -19,7 +19,7 @@ mod observation;
 mod params;
 mod state;
 
-pub use action::{parse_action, parse_action_at, parse_packed_actions};
+pub use action::{parse_action, parse_packed_actions};
 pub use columns::{ColumnsBuilder, Row};
 pub use enums::{from_wire, Detail, WireEnum};
 pub use error::WireError;

@@ -170,13 +170,13 @@ impl Episode {
     /// parameters make less likely than 1e-36), the two entities are placed at opposite corners
     /// of the spawn box, a whole diagonal apart; [`Episode::try_reset`] fails in that case.
     pub fn reset(&mut self, seed: Option<u64>) -> Observation {
-        if let Some(seed) = seed {
-            self.rng = rng_from_seed(seed);
-            self.seed = seed;
-        }
-        let positions = spawn_positions(&self.params, &mut Budgeted::new(&mut self.rng))
-            .unwrap_or_else(|| corner_positions(&self.params));
-        self.start(positions)
+        self.try_reset(seed).unwrap_or_else(|_| {
+            if let Some(seed) = seed {
+                self.rng = rng_from_seed(seed);
+                self.seed = seed;
+            }
+            self.start(corner_positions(&self.params))
+        })
     }
 
     /// [`Episode::reset`] that fails, leaving the episode as it was, when the spawn's

@@ -280,7 +280,7 @@ pub fn run_serve(settings: ServeSettings) -> Result<(), CliError> {
         // threads keeps an allocator heap of its own, so tokio's default of 512 threads lets
         // 32 streams of large batches hold a gigabyte; a pool of a few threads per core keeps
         // the cores as busy and the memory bounded.
-        .max_blocking_threads(BLOCKING_THREADS_PER_CORE * cores())
+        .max_blocking_threads(BLOCKING_THREADS_PER_CORE * service::cores())
         .build()
         .map_err(|e| CliError::Flag(format!("cannot start the async runtime: {e}")))?;
     let stop = watch_signals(settings.config.drain_timeout)?;
@@ -341,11 +341,6 @@ pub fn run_serve(settings: ServeSettings) -> Result<(), CliError> {
 
 /// Threads of the blocking pool per core.
 const BLOCKING_THREADS_PER_CORE: usize = 4;
-
-/// The machine's cores.
-fn cores() -> usize {
-    std::thread::available_parallelism().map_or(1, |n| n.get())
-}
 
 /// How long the process may take to exit after the drain timeout has passed.
 const EXIT_GRACE: Duration = Duration::from_secs(2);

@@ -32,11 +32,6 @@ impl BearerAuth {
         }
     }
 
-    /// Whether a token is required.
-    pub fn enabled(&self) -> bool {
-        self.token.is_some()
-    }
-
     /// Checks the metadata of a call.
     pub fn check(&self, metadata: &tonic::metadata::MetadataMap) -> Result<(), ServiceError> {
         let Some(token) = &self.token else {

@@ -8,11 +8,12 @@ use std::sync::Arc;
 
 use explorer_model::{AutoReset, ItemStep, SimError};
 use explorer_proto::convert::{
-    from_wire, parse_action_at, parse_packed_actions, reset_result, step_result, ColumnsBuilder,
+    from_wire, parse_action, parse_packed_actions, reset_result, step_result, ColumnsBuilder,
     Detail, Row, StepDetail,
 };
 use explorer_proto::v1 as pb;
 
+use super::blocking::{cores, off_runtime};
 use super::episode_table::{EpisodeLock, EpisodeTable, TableEntry};
 use super::status::ServiceError;
 
@@ -23,12 +24,6 @@ const CHUNK_MIN: usize = 64;
 /// split across cores (two chunks at least); shorter ones inline, where a hand-off would cost
 /// more than it saves (~64 items are ~30 µs of model time).
 pub const PARALLEL_MIN: usize = 2 * CHUNK_MIN;
-
-/// The machine's cores, read once.
-fn cores() -> usize {
-    static CORES: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
-    *CORES.get_or_init(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
-}
 
 /// The form a StepBatchRequest gives its items in, which names their fields in errors.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -115,7 +110,7 @@ impl Batch {
                 .iter()
                 .enumerate()
                 .map(|(i, item)| {
-                    parse_action_at(&item.action, || format!("{prefix}items[{i}].action"))
+                    parse_action(&item.action, || format!("{prefix}items[{i}].action"))
                 })
                 .collect::<Result<Vec<_>, _>>()?;
             let ids = request
@@ -392,7 +387,7 @@ pub async fn step_batch(
     }
     let runtime = tokio::runtime::Handle::current();
     let lost = || ServiceError::Internal("a batch worker stopped without an answer".into());
-    tokio::task::spawn_blocking(move || {
+    off_runtime(move || {
         let mut work = batch.lock(prefix)?;
         let chunks = cores().min(work.len() / CHUNK_MIN).max(1);
         let size = work.len().div_ceil(chunks);
@@ -410,5 +405,4 @@ pub async fn step_batch(
         batch.finish(&table, prefix, outcomes)
     })
     .await
-    .map_err(|_| lost())?
 }

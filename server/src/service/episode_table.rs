@@ -339,7 +339,7 @@ impl EpisodeTable {
     pub fn with<R>(
         &self,
         id: &str,
-        field: &str,
+        field: impl IdField,
         f: impl FnOnce(&mut ServedEpisode) -> Result<R, ServiceError>,
     ) -> Result<R, ServiceError> {
         let entry = self.get(id, field)?;

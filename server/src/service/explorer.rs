@@ -10,20 +10,10 @@ use explorer_proto::v1 as pb;
 use tonic::{Request, Response, Status, Streaming};
 use tracing::Instrument;
 
+use super::blocking::off_runtime;
 use super::state::{Reply, ServiceState};
 use super::status::ServiceError;
 use super::stream::{self, StepStream};
-
-/// Runs `work` on the runtime's blocking pool: creating or restoring an episode samples a
-/// spawn or checks a whole snapshot, work whose cost the request decides, so it stays off the
-/// threads that serve every other call (and health).
-async fn off_runtime<T: Send + 'static>(
-    work: impl FnOnce() -> Result<T, ServiceError> + Send + 'static,
-) -> Result<T, ServiceError> {
-    tokio::task::spawn_blocking(work)
-        .await
-        .map_err(|_| ServiceError::Internal("a worker stopped without an answer".into()))?
-}
 
 /// The tonic service.
 #[derive(Debug, Clone)]

@@ -8,12 +8,14 @@
 //! - `episode_table`: the episodes held (ids, cap, per-episode locks, idle eviction), each a
 //!   [`ServedEpisode`] whose changes go to its `display_trail`.
 //! - `batch`, `stream`: StepBatch across cores; the bidirectional stream.
+//! - `blocking`: work moved off the runtime's core threads.
 //! - `status`: the one mapping of every failure to its gRPC status.
 //! - `auth`, `prom_metrics`, `oversize`, `server`: bearer tokens, Prometheus, the status of
 //!   oversized messages, and the assembled server ([`Service`]).
 
 mod auth;
 mod batch;
+mod blocking;
 mod display_trail;
 mod episode_table;
 mod explorer;
@@ -26,6 +28,7 @@ mod stream;
 
 pub use auth::BearerAuth;
 pub use batch::PARALLEL_MIN;
+pub use blocking::cores;
 pub use display_trail::{DisplayTrail, TRAIL_CAP};
 pub use episode_table::{
     EpisodeLock, EpisodeSummary, EpisodeTable, Listed, ServedEpisode, TableEntry,

@@ -125,14 +125,12 @@ pub enum ServeError {
 pub struct Service {
     config: ServerConfig,
     state: Arc<ServiceState>,
-    metrics: Arc<PromMetrics>,
     drain: watch::Sender<bool>,
 }
 
 impl Service {
     /// The service of `config`, with no episode yet.
     pub fn new(config: ServerConfig) -> Service {
-        let metrics = Arc::new(PromMetrics::new());
         let (drain, draining) = watch::channel(false);
         let mut extra = Vec::new();
         if config.auth_token.is_some() {
@@ -144,14 +142,13 @@ impl Service {
         let state = Arc::new(ServiceState::new(
             config.limits,
             config.transport.stream_queue,
-            Arc::clone(&metrics),
+            Arc::new(PromMetrics::new()),
             draining,
             extra,
         ));
         Service {
             config,
             state,
-            metrics,
             drain,
         }
     }
@@ -177,20 +174,102 @@ impl Service {
     ) -> Result<(), ServeError> {
         let Service {
             config,
-            state,
-            metrics,
-            drain,
+            state: shared,
+            drain: drain_tx,
         } = self;
-        serve(
-            config,
-            state,
-            metrics,
-            drain,
-            listener,
-            metrics_listener,
-            shutdown,
-        )
-        .await
+        let addr: SocketAddr = listener.local_addr()?;
+        let drain_rx = drain_tx.subscribe();
+        let auth = BearerAuth::new(config.auth_token.clone());
+        let (health, health_service) = tonic_health::server::health_reporter();
+        health
+            .set_serving::<pb::explorer_server::ExplorerServer<ExplorerService>>()
+            .await;
+
+        let reflection_v1 = tonic_reflection::server::Builder::configure()
+            .register_encoded_file_descriptor_set(pb::FILE_DESCRIPTOR_SET)
+            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+            .build_v1()?;
+        let reflection_v1alpha = tonic_reflection::server::Builder::configure()
+            .register_encoded_file_descriptor_set(pb::FILE_DESCRIPTOR_SET)
+            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+            .build_v1alpha()?;
+
+        let max = config.limits.max_message_bytes;
+        let explorer =
+            pb::explorer_server::ExplorerServer::new(ExplorerService::new(Arc::clone(&shared)))
+                .max_decoding_message_size(max)
+                .max_encoding_message_size(max);
+
+        // Windows above HTTP/2's 64 KiB default, so that a large batch travels without waiting
+        // for WINDOW_UPDATE round trips, and bounded, so that unread requests cost bounded memory.
+        let transport = config.transport;
+        let mut builder = Server::builder()
+            .tcp_nodelay(true)
+            .initial_stream_window_size(transport.stream_window_bytes)
+            .initial_connection_window_size(transport.connection_window_bytes)
+            .max_concurrent_streams(transport.max_concurrent_streams)
+            .max_frame_size(1 << 20);
+        if let Some(tls) = &config.tls {
+            builder = builder.tls_config(
+                ServerTlsConfig::new().identity(Identity::from_pem(&tls.cert, &tls.key)),
+            )?;
+        }
+        let router = builder
+            .layer(tower::util::MapResponseLayer::new(
+                resource_exhausted_when_too_large,
+            ))
+            .add_service(health_service)
+            .add_service(InterceptedService::new(reflection_v1, auth.clone()))
+            .add_service(InterceptedService::new(reflection_v1alpha, auth.clone()))
+            .add_service(InterceptedService::new(explorer, auth));
+
+        if let Some(timeout) = config.limits.idle_timeout {
+            tokio::spawn(evict_idle(Arc::clone(&shared), timeout, drain_rx.clone()));
+        }
+        if let Some(listener) = metrics_listener {
+            let metrics_addr = listener.local_addr()?;
+            let metrics = Arc::clone(&shared.metrics);
+            let mut done = drain_rx.clone();
+            tokio::spawn(async move {
+                let stop = async move { drained(&mut done).await };
+                if let Err(e) = serve_metrics(listener, metrics, stop).await {
+                    tracing::error!(error = %e, "metrics endpoint failed");
+                }
+            });
+            tracing::info!(%metrics_addr, "metrics on http://{metrics_addr}/metrics");
+        }
+
+        let signal = {
+            let health = health.clone();
+            async move {
+                shutdown.await;
+                tracing::info!("shutdown requested: draining");
+                drain_tx.send_replace(true);
+                health
+                    .set_not_serving::<pb::explorer_server::ExplorerServer<ExplorerService>>()
+                    .await;
+                health
+                    .set_service_status("", tonic_health::ServingStatus::NotServing)
+                    .await;
+            }
+        };
+        tracing::info!(%addr, tls = config.tls.is_some(), "explorer.v1 serving");
+        let incoming = TcpIncoming::from(listener).with_nodelay(Some(true));
+        let server = router.serve_with_incoming_shutdown(incoming, signal);
+        tokio::pin!(server);
+        let mut draining = drain_rx.clone();
+        let deadline = async {
+            drained(&mut draining).await;
+            tokio::time::sleep(config.drain_timeout).await;
+        };
+        tokio::select! {
+            result = &mut server => result?,
+            () = deadline => {
+                tracing::warn!(timeout = ?config.drain_timeout, "drain timed out; closing the remaining connections");
+            }
+        }
+        tracing::info!(episodes = shared.table.len(), "server stopped");
+        Ok(())
     }
 }
 
@@ -205,108 +284,6 @@ pub async fn run(
     Service::new(config)
         .run(listener, metrics_listener, shutdown)
         .await
-}
-
-async fn serve(
-    config: ServerConfig,
-    shared: Arc<ServiceState>,
-    metrics: Arc<PromMetrics>,
-    drain_tx: watch::Sender<bool>,
-    listener: TcpListener,
-    metrics_listener: Option<TcpListener>,
-    shutdown: impl Future<Output = ()> + Send + 'static,
-) -> Result<(), ServeError> {
-    let addr: SocketAddr = listener.local_addr()?;
-    let drain_rx = drain_tx.subscribe();
-    let auth = BearerAuth::new(config.auth_token.clone());
-    let (health, health_service) = tonic_health::server::health_reporter();
-    health
-        .set_serving::<pb::explorer_server::ExplorerServer<ExplorerService>>()
-        .await;
-
-    let reflection_v1 = tonic_reflection::server::Builder::configure()
-        .register_encoded_file_descriptor_set(pb::FILE_DESCRIPTOR_SET)
-        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
-        .build_v1()?;
-    let reflection_v1alpha = tonic_reflection::server::Builder::configure()
-        .register_encoded_file_descriptor_set(pb::FILE_DESCRIPTOR_SET)
-        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
-        .build_v1alpha()?;
-
-    let max = config.limits.max_message_bytes;
-    let explorer =
-        pb::explorer_server::ExplorerServer::new(ExplorerService::new(Arc::clone(&shared)))
-            .max_decoding_message_size(max)
-            .max_encoding_message_size(max);
-
-    // Windows above HTTP/2's 64 KiB default, so that a large batch travels without waiting
-    // for WINDOW_UPDATE round trips, and bounded, so that unread requests cost bounded memory.
-    let transport = config.transport;
-    let mut builder = Server::builder()
-        .tcp_nodelay(true)
-        .initial_stream_window_size(transport.stream_window_bytes)
-        .initial_connection_window_size(transport.connection_window_bytes)
-        .max_concurrent_streams(transport.max_concurrent_streams)
-        .max_frame_size(1 << 20);
-    if let Some(tls) = &config.tls {
-        builder = builder
-            .tls_config(ServerTlsConfig::new().identity(Identity::from_pem(&tls.cert, &tls.key)))?;
-    }
-    let router = builder
-        .layer(tower::util::MapResponseLayer::new(
-            resource_exhausted_when_too_large,
-        ))
-        .add_service(health_service)
-        .add_service(InterceptedService::new(reflection_v1, auth.clone()))
-        .add_service(InterceptedService::new(reflection_v1alpha, auth.clone()))
-        .add_service(InterceptedService::new(explorer, auth));
-
-    if let Some(timeout) = config.limits.idle_timeout {
-        tokio::spawn(evict_idle(Arc::clone(&shared), timeout, drain_rx.clone()));
-    }
-    if let Some(listener) = metrics_listener {
-        let metrics_addr = listener.local_addr()?;
-        let mut done = drain_rx.clone();
-        tokio::spawn(async move {
-            let stop = async move { drained(&mut done).await };
-            if let Err(e) = serve_metrics(listener, metrics, stop).await {
-                tracing::error!(error = %e, "metrics endpoint failed");
-            }
-        });
-        tracing::info!(%metrics_addr, "metrics on http://{metrics_addr}/metrics");
-    }
-
-    let signal = {
-        let health = health.clone();
-        async move {
-            shutdown.await;
-            tracing::info!("shutdown requested: draining");
-            drain_tx.send_replace(true);
-            health
-                .set_not_serving::<pb::explorer_server::ExplorerServer<ExplorerService>>()
-                .await;
-            health
-                .set_service_status("", tonic_health::ServingStatus::NotServing)
-                .await;
-        }
-    };
-    tracing::info!(%addr, tls = config.tls.is_some(), "explorer.v1 serving");
-    let incoming = TcpIncoming::from(listener).with_nodelay(Some(true));
-    let server = router.serve_with_incoming_shutdown(incoming, signal);
-    tokio::pin!(server);
-    let mut draining = drain_rx.clone();
-    let deadline = async {
-        drained(&mut draining).await;
-        tokio::time::sleep(config.drain_timeout).await;
-    };
-    tokio::select! {
-        result = &mut server => result?,
-        () = deadline => {
-            tracing::warn!(timeout = ?config.drain_timeout, "drain timed out; closing the remaining connections");
-        }
-    }
-    tracing::info!(episodes = shared.table.len(), "server stopped");
-    Ok(())
 }
 
 /// Evicts episodes idle for `timeout`, checking a few times per timeout, until the drain.

@@ -9,13 +9,14 @@ use std::time::Duration;
 
 use explorer_model::{derive_seed, Episode, Level, Params, RuleSet};
 use explorer_proto::convert::{
-    parse_action, reset_result, step_result, EpisodeRequest, Specs, StepDetail,
+    current, parse_action, reset_result, step_result, EpisodeRequest, Specs, StepDetail,
 };
 use explorer_proto::v1 as pb;
 use pb::stream_steps_response::Response as Out;
 use tokio::sync::watch;
 
 use super::batch::step_batch;
+use super::blocking::off_runtime;
 use super::episode_table::EpisodeTable;
 use super::prom_metrics::PromMetrics;
 use super::status::{quote, ServiceError};
@@ -62,13 +63,21 @@ pub trait Reply: prost::Message {
     }
 }
 
-macro_rules! replies_without_bound {
+/// At most this many bytes: every reply about one episode (its transition, reset, state,
+/// snapshot or description) and the server's info, whose sizes the request cannot grow.
+const SMALL_REPLY: usize = 16 << 10;
+
+macro_rules! small_replies {
     ($($t:ty),* $(,)?) => {
-        $(impl Reply for $t {})*
+        $(impl Reply for $t {
+            fn bound(&self) -> Option<usize> {
+                Some(SMALL_REPLY)
+            }
+        })*
     };
 }
 
-replies_without_bound!(
+small_replies!(
     pb::GetServerInfoResponse,
     pb::CreateEpisodeResponse,
     pb::ResetResponse,
@@ -78,9 +87,11 @@ replies_without_bound!(
     pb::RestoreResponse,
     pb::GetStateResponse,
     pb::CloseEpisodeResponse,
-    pb::ListEpisodesResponse,
-    pb::RenderResponse,
 );
+
+/// Their size grows with the table (the list) or with what is drawn (a PNG): measured.
+impl Reply for pb::ListEpisodesResponse {}
+impl Reply for pb::RenderResponse {}
 
 impl Reply for pb::StepBatchResponse {
     fn bound(&self) -> Option<usize> {
@@ -92,10 +103,14 @@ impl Reply for pb::StepBatchResponse {
 
 impl Reply for pb::StreamStepsResponse {
     fn bound(&self) -> Option<usize> {
-        match &self.response {
-            Some(Out::StepBatch(r)) => r.bound().map(|b| b.saturating_add(64)),
-            _ => None,
-        }
+        let inner = match &self.response {
+            Some(Out::StepBatch(r)) => r.bound(),
+            Some(Out::Step(r)) => r.bound(),
+            Some(Out::Reset(r)) => r.bound(),
+            Some(Out::Observe(r)) => r.bound(),
+            Some(Out::Error(_)) | None => Some(SMALL_REPLY),
+        };
+        inner.map(|b| b.saturating_add(64))
     }
 }
 
@@ -116,6 +131,15 @@ const CAPABILITIES: [&str; 13] = [
     "reflection",
     "render",
 ];
+
+/// An episode's current observation and info, as Observe (and Restore) report them.
+fn observe_response(episode: &Episode) -> pb::ObserveResponse {
+    let (observation, info) = current(episode, StepDetail::Full);
+    pb::ObserveResponse {
+        observation: Some(observation),
+        info: Some(info),
+    }
+}
 
 /// State shared by every call.
 #[derive(Debug)]
@@ -219,25 +243,22 @@ impl ServiceState {
         self.metrics.record_steps(method, n);
     }
 
-    /// The description of a held episode.
-    fn describe(&self, id: String, params: &Params) -> pb::EpisodeDescription {
-        pb::EpisodeDescription {
-            episode_id: id,
+    /// Inserts an episode, updates the gauge, and describes the episode under its new id.
+    fn insert(&self, episode: Episode) -> Result<pb::EpisodeDescription, ServiceError> {
+        let params = episode.params();
+        let mut description = pb::EpisodeDescription {
+            episode_id: String::new(),
             observation_spec: Some(self.specs.observation.clone()),
             action_spec: Some(self.specs.action.clone()),
             spec_hash: self.specs.hash.clone(),
             parameters: Some(params.into()),
             rule_set: pb::RuleSet::from(params.rules) as i32,
             privileged_info: params.privileged_info,
-        }
-    }
-
-    /// Inserts an episode and updates the gauge.
-    fn insert(&self, episode: Episode) -> Result<String, ServiceError> {
-        let id = self.table.insert(episode)?;
+        };
+        description.episode_id = self.table.insert(episode)?;
         self.metrics.set_active(self.table.len());
-        tracing::info!(episode_id = %id, "episode created");
-        Ok(id)
+        tracing::info!(episode_id = %description.episode_id, "episode created");
+        Ok(description)
     }
 
     /// CreateEpisode.
@@ -247,12 +268,11 @@ impl ServiceState {
     ) -> Result<pb::CreateEpisodeResponse, ServiceError> {
         let EpisodeRequest { params, seed } = r.try_into()?;
         let seed = seed.unwrap_or_else(|| self.draw_seed());
-        let episode = Episode::new(params.clone(), seed)
-            .map_err(|error| ServiceError::Sim { error, field: None })?;
+        let episode =
+            Episode::new(params, seed).map_err(|error| ServiceError::Sim { error, field: None })?;
         let reset = reset_result(&episode, StepDetail::Full);
-        let id = self.insert(episode)?;
         Ok(pb::CreateEpisodeResponse {
-            episode: Some(self.describe(id, &params)),
+            episode: Some(self.insert(episode)?),
             reset: Some(reset),
         })
     }
@@ -261,15 +281,10 @@ impl ServiceState {
     pub fn restore(&self, r: pb::RestoreRequest) -> Result<pb::RestoreResponse, ServiceError> {
         let episode =
             Episode::restore(&r.snapshot).map_err(|e| ServiceError::sim(e, "snapshot"))?;
-        let params = episode.params().clone();
-        let current = reset_result(&episode, StepDetail::Full);
-        let id = self.insert(episode)?;
+        let current = observe_response(&episode);
         Ok(pb::RestoreResponse {
-            episode: Some(self.describe(id, &params)),
-            current: Some(pb::ObserveResponse {
-                observation: current.observation,
-                info: current.info,
-            }),
+            episode: Some(self.insert(episode)?),
+            current: Some(current),
         })
     }
 
@@ -281,7 +296,7 @@ impl ServiceState {
         prefix: &str,
         method: &'static str,
     ) -> Result<pb::StepResponse, ServiceError> {
-        let action = parse_action(&r.action, &format!("{prefix}action"))?;
+        let action = parse_action(&r.action, || format!("{prefix}action"))?;
         let entry = self
             .table
             .get(&r.episode_id, || format!("{prefix}episode_id"))?;
@@ -320,12 +335,14 @@ impl ServiceState {
         r: pb::ResetRequest,
         prefix: &str,
     ) -> Result<pb::ResetResponse, ServiceError> {
-        let reset = self
-            .table
-            .with(&r.episode_id, &format!("{prefix}episode_id"), |served| {
+        let reset = self.table.with(
+            &r.episode_id,
+            || format!("{prefix}episode_id"),
+            |served| {
                 served.reset(r.seed);
                 Ok(reset_result(served.episode(), StepDetail::Full))
-            })?;
+            },
+        )?;
         Ok(pb::ResetResponse {
             reset: Some(reset),
             reseeded: r.seed.is_some(),
@@ -338,15 +355,11 @@ impl ServiceState {
         r: pb::ObserveRequest,
         prefix: &str,
     ) -> Result<pb::ObserveResponse, ServiceError> {
-        let current = self
-            .table
-            .with(&r.episode_id, &format!("{prefix}episode_id"), |served| {
-                Ok(reset_result(served.episode(), StepDetail::Full))
-            })?;
-        Ok(pb::ObserveResponse {
-            observation: current.observation,
-            info: current.info,
-        })
+        self.table.with(
+            &r.episode_id,
+            || format!("{prefix}episode_id"),
+            |served| Ok(observe_response(served.episode())),
+        )
     }
 
     /// Snapshot: the episode's bytes.
@@ -420,9 +433,7 @@ impl ServiceState {
     pub async fn render(&self, r: pb::RenderRequest) -> Result<pb::RenderResponse, ServiceError> {
         let scene = self.scene(&r.episode_id, "episode_id")?;
         let step = scene.step;
-        let png = tokio::task::spawn_blocking(move || render_png(&scene))
-            .await
-            .map_err(|_| ServiceError::Internal("the renderer stopped without a frame".into()))?;
+        let png = off_runtime(move || Ok(render_png(&scene))).await?;
         Ok(pb::RenderResponse {
             png,
             width: FRAME_WIDTH,
