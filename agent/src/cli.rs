@@ -76,6 +76,10 @@ struct TrainArgs {
     /// Episodes stepped in parallel.
     #[arg(long)]
     parallel: Option<usize>,
+    /// Seconds of flight each action is held for (tuned preset; 0 = a decision every env
+    /// step). Default: the preset's.
+    #[arg(long, value_name = "SECONDS")]
+    action_repeat: Option<f64>,
     /// Run directory (metrics, checkpoints).
     #[arg(long)]
     run_dir: PathBuf,
@@ -188,6 +192,27 @@ fn minutes(flag: &str, m: f64) -> Result<Duration> {
     Ok(Duration::from_secs_f64(m * 60.0))
 }
 
+/// `cfg` with each action held for `seconds` of flight (0 = none), its step counts converted
+/// anew at env step `tau`.
+fn with_action_repeat(cfg: AgentConfig, seconds: f64, tau: f64) -> Result<AgentConfig> {
+    if !(seconds.is_finite() && seconds >= 0.0) {
+        bail!("--action-repeat {seconds}: must be a finite number of seconds ≥ 0");
+    }
+    let Some(mut ts) = cfg.time_scales else {
+        bail!(
+            "--action-repeat: the {} preset has no time scales in seconds to convert; use \
+             --preset tuned",
+            cfg.preset
+        );
+    };
+    ts.action_repeat_s = (seconds > 0.0).then_some(seconds);
+    Ok(AgentConfig {
+        time_scales: Some(ts),
+        ..cfg
+    }
+    .at_tau(tau))
+}
+
 fn train_settings(a: TrainArgs) -> Result<TrainSettings> {
     let spec = spec(&a.server)?;
     let preset: Preset = a
@@ -216,6 +241,9 @@ fn train_settings(a: TrainArgs) -> Result<TrainSettings> {
     }
     if let Some(p) = a.parallel {
         cfg.parallel_episodes = p;
+    }
+    if let Some(seconds) = a.action_repeat {
+        cfg = with_action_repeat(cfg, seconds, spec.level.tau())?;
     }
     cfg.validate()
         .map_err(anyhow::Error::msg)
@@ -361,5 +389,28 @@ pub fn main() -> ExitCode {
             eprintln!("explorer-agent: error: {e:#}");
             ExitCode::from(2)
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_action_repeat_flag_converts_seconds_and_refuses_what_it_cannot() {
+        let tau = Level::D3.tau();
+        let tuned = AgentConfig::preset_at(Preset::Tuned, tau).unwrap();
+        assert_eq!(tuned.action_repeat, 10);
+        // 0 = a decision every env step: the counts are then in 0.1 s steps.
+        let every = with_action_repeat(tuned.clone(), 0.0, tau).unwrap();
+        assert_eq!((every.action_repeat, every.bptt_window), (1, 160));
+        let two = with_action_repeat(tuned.clone(), 2.0, tau).unwrap();
+        assert_eq!((two.action_repeat, two.bptt_window), (20, 8));
+        for bad in [-1.0, f64::NAN, f64::INFINITY] {
+            let e = with_action_repeat(tuned.clone(), bad, tau).unwrap_err();
+            assert!(e.to_string().contains("--action-repeat"), "{e}");
+        }
+        let e = with_action_repeat(AgentConfig::paper(), 1.0, tau).unwrap_err();
+        assert!(e.to_string().contains("paper"), "{e}");
     }
 }

@@ -209,6 +209,11 @@ pub struct AgentConfig {
     // --- Data collection ---
     /// Episodes stepped in parallel through StepBatch.
     pub parallel_episodes: usize,
+    /// Env steps each action is held for (docs/agent.md, held actions): one transition, and every
+    /// step count above, is then one decision of `action_repeat` env steps (fewer where the
+    /// episode ends inside). Default 1: a decision every env step, as in the paper.
+    #[serde(default = "one_step")]
+    pub action_repeat: usize,
 }
 
 impl AgentConfig {
@@ -265,6 +270,7 @@ impl AgentConfig {
             noise_decay_steps: 400_000,
             imagined_fraction: 0.0,
             parallel_episodes: 32,
+            action_repeat: 1,
         }
     }
 
@@ -306,8 +312,9 @@ impl AgentConfig {
 
     /// The `tuned` preset's time scales: a discount of 0.95 per second of flight (horizon
     /// ≈ 19.5 s), a 16 s BPTT window, one ELBO update per 32 s of flight, 2000 s before the
-    /// first ELBO and DDPG updates, and the noise decaying over 150 000 s. At D0 (τ = 1 s)
-    /// these are the step values the preset had before it was given in seconds.
+    /// first ELBO and DDPG updates, the noise decaying over 150 000 s, and each action held
+    /// for 1 s (a decision every 1, 2, 5 and 10 env steps at D0–D3). At D0 (τ = 1 s) these
+    /// are the step values the preset had before it was given in seconds.
     pub fn tuned_time_scales() -> TimeScales {
         TimeScales {
             discount_per_s: 0.95,
@@ -318,6 +325,7 @@ impl AgentConfig {
             noise_decay_s: 150_000.0,
             belief_freeze_s: Some(100_000.0),
             dense_reward_per_s: true,
+            action_repeat_s: Some(1.0),
         }
     }
 
@@ -349,6 +357,7 @@ impl AgentConfig {
             self.noise_decay_steps = s.noise_decay_steps;
             self.belief_freeze_steps = s.belief_freeze_steps;
             self.dense_reward_scale = s.dense_reward_scale;
+            self.action_repeat = s.action_repeat;
         }
         self
     }
@@ -414,6 +423,7 @@ impl AgentConfig {
         at_least("belief_update_every", self.belief_update_every as i64, 1)?;
         at_least("batch_size", self.batch_size as i64, 1)?;
         at_least("parallel_episodes", self.parallel_episodes as i64, 1)?;
+        at_least("action_repeat", self.action_repeat as i64, 1)?;
         at_least(
             "replay_capacity",
             self.replay_capacity as i64,
@@ -497,6 +507,11 @@ impl Default for AgentConfig {
 
 /// Length of the observation vector of Eq. 20.
 pub const OBS_DIM: i64 = 9;
+
+/// serde's default for the action repeat, which configs saved before it did not have.
+fn one_step() -> usize {
+    1
+}
 
 /// serde's default for a weight that configs saved before it existed did not have.
 fn unit_weight() -> f64 {

@@ -64,6 +64,41 @@ pub struct Sensed {
     pub outcome: Option<Outcome>,
     /// Terminated (destroyed or located), as opposed to truncated.
     pub terminated: bool,
+    /// The env steps this covers, for the metrics: one per step, several where an action was
+    /// held ([`BatchEnv::set_action_repeat`]), none after a reset.
+    pub steps: Vec<StepMetrics>,
+}
+
+/// One env step as the metrics see it (MAR, PMC and BHA are per env step).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepMetrics {
+    /// The env's reward.
+    pub reward: f64,
+    /// The radar detected the target.
+    pub detected: bool,
+    /// q/π of the step, where the truth was sent.
+    pub behaviour_angle: Option<f64>,
+}
+
+impl Sensed {
+    /// One decision from the env steps it was held for (at least one; only the last may have
+    /// ended the episode): the last step's observation, truth and outcome; the summed reward
+    /// (what the decision earned); detected if any step detected. The percept's reward, which
+    /// the recognition net reads, is the mean per step, so that its scale does not depend on
+    /// how long an action is held (docs/agent.md, held actions).
+    fn held(mut steps: Vec<Sensed>) -> Sensed {
+        let mut last = steps.pop().expect("a held action takes at least one step");
+        if steps.is_empty() {
+            return last;
+        }
+        let mut metrics: Vec<StepMetrics> = steps.iter().flat_map(|s| s.steps.clone()).collect();
+        metrics.append(&mut last.steps);
+        last.reward = metrics.iter().map(|m| m.reward).sum();
+        last.detected = metrics.iter().any(|m| m.detected);
+        last.percept.reward = (last.reward / metrics.len() as f64) as f32;
+        last.steps = metrics;
+        last
+    }
 }
 
 fn finite(v: f64, what: &str) -> Result<f64> {
@@ -114,6 +149,7 @@ fn sensed_reset(r: Option<&pb::ResetResult>, v_max: f64) -> Result<Sensed> {
         detected: info.detected,
         outcome: None,
         terminated: false,
+        steps: Vec::new(),
     })
 }
 
@@ -128,6 +164,7 @@ fn sensed_step(r: Option<&pb::StepResult>, v_max: f64) -> Result<Sensed> {
         outcome.is_some() == (r.terminated || r.truncated),
         "the server's outcome disagrees with terminated/truncated"
     );
+    let truth = truth(info)?;
     Ok(Sensed {
         percept: Percept {
             obs,
@@ -136,11 +173,16 @@ fn sensed_step(r: Option<&pb::StepResult>, v_max: f64) -> Result<Sensed> {
             first: false,
         },
         observation: structured,
-        truth: truth(info)?,
+        truth,
         reward,
         detected: info.detected,
         outcome,
         terminated: r.terminated,
+        steps: vec![StepMetrics {
+            reward,
+            detected: info.detected,
+            behaviour_angle: truth.map(|t| t.behaviour_angle),
+        }],
     })
 }
 
@@ -156,10 +198,12 @@ pub struct BatchEnv {
     pub step_limit: u32,
     /// V_max of the episodes, km/s.
     pub v_max: f64,
+    /// Env steps each action is held for (1 = every step is a decision).
+    repeat: usize,
 }
 
-/// A StepBatch in flight.
-pub type PendingStep = tokio::task::JoinHandle<Result<pb::StepBatchResponse>>;
+/// The StepBatches of one decision in flight.
+pub type PendingStep = tokio::task::JoinHandle<Result<Vec<Sensed>>>;
 
 impl BatchEnv {
     /// Creates one privileged episode per seed and returns the env with the first percepts.
@@ -214,6 +258,7 @@ impl BatchEnv {
                 structured,
                 step_limit,
                 v_max,
+                repeat: 1,
             },
             first,
         ))
@@ -229,51 +274,74 @@ impl BatchEnv {
         self.ids.is_empty()
     }
 
-    /// Sends one StepBatch for the episodes in `slots` with their `actions` (no autoreset:
-    /// ended episodes are reset with [`BatchEnv::reset`]); the reply is collected with
-    /// [`BatchEnv::finish_step`], so the caller can compute while the server steps.
+    /// Holds every action for `k` env steps (at least 1): one decision is then up to `k`
+    /// StepBatches, each with the episodes that have not ended (docs/agent.md, held actions).
+    pub fn set_action_repeat(&mut self, k: usize) {
+        self.repeat = k.max(1);
+    }
+
+    /// Sends the StepBatches of one decision for the episodes in `slots` with their `actions`
+    /// (no autoreset: ended episodes are reset with [`BatchEnv::reset`]); the result is
+    /// collected with [`BatchEnv::finish_step`], so the caller can compute while the server
+    /// steps. Each action is held for the env's action repeat, or until its episode ends.
     pub fn start_step(&self, slots: &[usize], actions: &[[f64; 2]]) -> PendingStep {
-        let items = slots
-            .iter()
-            .zip(actions)
-            .map(|(&s, a)| pb::StepBatchItem {
-                episode_id: self.ids[s].clone(),
-                action: a.to_vec(),
-            })
-            .collect();
+        let ids: Vec<String> = slots.iter().map(|&s| self.ids[s].clone()).collect();
+        let actions = actions.to_vec();
         let mut client = self.client.clone();
         let detail = if self.structured {
             pb::ResultDetail::Full
         } else {
             pb::ResultDetail::Vector
         };
+        let (repeat, v_max) = (self.repeat, self.v_max);
         tokio::spawn(async move {
-            Ok(client
-                .step_batch(pb::StepBatchRequest {
-                    items,
-                    auto_reset: pb::AutoReset::Off as i32,
-                    detail: detail as i32,
-                    ..Default::default()
-                })
-                .await
-                .context("StepBatch")?
-                .into_inner())
+            let mut held: Vec<Vec<Sensed>> = vec![Vec::with_capacity(repeat); ids.len()];
+            let mut live: Vec<usize> = (0..ids.len()).collect();
+            for _ in 0..repeat {
+                let items = live
+                    .iter()
+                    .map(|&i| pb::StepBatchItem {
+                        episode_id: ids[i].clone(),
+                        action: actions[i].to_vec(),
+                    })
+                    .collect();
+                let reply = client
+                    .step_batch(pb::StepBatchRequest {
+                        items,
+                        auto_reset: pb::AutoReset::Off as i32,
+                        detail: detail as i32,
+                        ..Default::default()
+                    })
+                    .await
+                    .context("StepBatch")?
+                    .into_inner();
+                ensure!(
+                    reply.results.len() == live.len(),
+                    "StepBatch returned {} results for {} items",
+                    reply.results.len(),
+                    live.len()
+                );
+                for (&i, r) in live.iter().zip(&reply.results) {
+                    held[i].push(sensed_step(r.result.as_ref(), v_max)?);
+                }
+                live.retain(|&i| held[i].last().is_some_and(|s| s.outcome.is_none()));
+                if live.is_empty() {
+                    break;
+                }
+            }
+            Ok(held.into_iter().map(Sensed::held).collect())
         })
     }
 
-    /// The results of a StepBatch, in the order of its slots.
+    /// The results of one decision, in the order of its slots.
     pub async fn finish_step(&self, pending: PendingStep, n: usize) -> Result<Vec<Sensed>> {
-        let reply = pending.await??;
+        let sensed = pending.await??;
         ensure!(
-            reply.results.len() == n,
-            "StepBatch returned {} results for {n} items",
-            reply.results.len()
+            sensed.len() == n,
+            "a decision returned {} results for {n} episodes",
+            sensed.len()
         );
-        reply
-            .results
-            .iter()
-            .map(|r| sensed_step(r.result.as_ref(), self.v_max))
-            .collect()
+        Ok(sensed)
     }
 
     /// Resets the episodes in `slots` with the given seeds, concurrently.

@@ -210,7 +210,10 @@ pub fn play(
     let first_seeds: Vec<u64> = (0..slots as u64).map(seed_of).collect();
     // Baselines steer on the structured observation; the trained agent needs vectors only.
     let structured = matches!(actor, Actor::Baseline(..));
-    let (env, first) = rt.block_on(BatchEnv::create(client, spec, &first_seeds, structured))?;
+    let (mut env, first) = rt.block_on(BatchEnv::create(client, spec, &first_seeds, structured))?;
+    if let Actor::Trained { agent, .. } = actor {
+        env.set_action_repeat(agent.cfg.action_repeat);
+    }
     let mut index: Vec<u64> = (0..slots as u64).collect();
     let mut next_index = slots as u64;
     let mut trackers: Vec<EpisodeTracker> = first
@@ -290,6 +293,9 @@ pub fn agent_description(c: &AgentConfig) -> String {
     if c.coverage_cells > 0 {
         d += ", coverage map";
     }
+    if c.action_repeat > 1 {
+        d += &format!(", each action held {} steps", c.action_repeat);
+    }
     d
 }
 
@@ -364,4 +370,29 @@ pub fn evaluate(s: &EvalSettings) -> Result<EvalSummary> {
         &serde_json::to_string_pretty(&summary)?,
     )?;
     Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Preset;
+
+    #[test]
+    fn the_description_names_the_belief_the_map_and_a_hold() {
+        let d0 = AgentConfig::preset_at(Preset::Tuned, 1.0).unwrap();
+        assert_eq!(
+            agent_description(&d0),
+            "tuned preset, belief on (oar), coverage map"
+        );
+        let d3 = AgentConfig::preset_at(Preset::Tuned, 0.1).unwrap();
+        assert_eq!(
+            agent_description(&d3),
+            "tuned preset, belief on (oar), coverage map, each action held 10 steps"
+        );
+        let off = AgentConfig {
+            belief: false,
+            ..AgentConfig::paper()
+        };
+        assert_eq!(agent_description(&off), "paper preset, belief off");
+    }
 }

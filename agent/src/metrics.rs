@@ -29,10 +29,12 @@ impl EpisodeTracker {
         }
     }
 
-    /// Takes one step.
+    /// Takes one decision: each env step it covers.
     pub fn record(&mut self, s: &Sensed) {
-        self.recorder
-            .record_values(s.reward, s.detected, s.truth.map(|t| t.behaviour_angle));
+        for m in &s.steps {
+            self.recorder
+                .record_values(m.reward, m.detected, m.behaviour_angle);
+        }
     }
 
     /// The summary, once the episode ended with `outcome`.

@@ -3,6 +3,9 @@
 //! the same thing at every level.
 //!
 //! The conversion (docs/agent.md, presets):
+//! - the action repeat: k(τ) = max(1, round(action_repeat_s / τ)) env steps per decision, so
+//!   the agent decides every k·τ seconds; every step count below is in decisions (transitions),
+//!   converted with the decision period k·τ. Without an action repeat k = 1.
 //! - discount: γ(τ) = γ₁ₛ^τ, where γ₁ₛ is the discount per second of flight. This is the exact
 //!   form: a reward t seconds ahead is weighted γ₁ₛ^t at every level (the effective horizon
 //!   −1/ln γ₁ₛ is the same in seconds). At τ = 1 s it returns γ₁ₛ bit for bit.
@@ -41,6 +44,10 @@ pub struct TimeScales {
     /// earns the same at every level; the kill's +100 is paid once and stays as it is.
     #[serde(default)]
     pub dense_reward_per_s: bool,
+    /// Seconds of flight each action is held for (→ `action_repeat` env steps); none = a
+    /// decision every env step.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub action_repeat_s: Option<f64>,
 }
 
 /// The step values of [`TimeScales`] at one τ.
@@ -60,8 +67,11 @@ pub struct StepScales {
     pub noise_decay_steps: usize,
     /// `belief_freeze_steps`, steps.
     pub belief_freeze_steps: Option<usize>,
-    /// `dense_reward_scale`: τ / 1 s, or 1.
+    /// `dense_reward_scale`: τ / 1 s (τ of the env step, since it weights each env step's
+    /// reward), or 1.
     pub dense_reward_scale: f64,
+    /// `action_repeat`, env steps per decision.
+    pub action_repeat: usize,
 }
 
 /// The per-step discount for a discount per second of flight: γ₁ₛ^τ.
@@ -75,17 +85,21 @@ pub fn steps_for(seconds: f64, tau: f64) -> usize {
 }
 
 impl TimeScales {
-    /// The step values at decision period `tau` (s).
+    /// The step values at env step `tau` (s, the level's τ). Counts are in decisions of
+    /// k·τ seconds, k the action repeat.
     pub fn for_tau(&self, tau: f64) -> StepScales {
+        let repeat = self.action_repeat_s.map_or(1, |s| steps_for(s, tau).max(1));
+        let decision = repeat as f64 * tau;
         StepScales {
-            gamma: gamma_for(self.discount_per_s, tau),
-            bptt_window: steps_for(self.bptt_window_s, tau).max(1),
-            belief_update_every: steps_for(self.belief_update_every_s, tau).max(1),
-            belief_learning_starts: steps_for(self.belief_learning_starts_s, tau),
-            learning_starts: steps_for(self.learning_starts_s, tau),
-            noise_decay_steps: steps_for(self.noise_decay_s, tau),
-            belief_freeze_steps: self.belief_freeze_s.map(|s| steps_for(s, tau)),
+            gamma: gamma_for(self.discount_per_s, decision),
+            bptt_window: steps_for(self.bptt_window_s, decision).max(1),
+            belief_update_every: steps_for(self.belief_update_every_s, decision).max(1),
+            belief_learning_starts: steps_for(self.belief_learning_starts_s, decision),
+            learning_starts: steps_for(self.learning_starts_s, decision),
+            noise_decay_steps: steps_for(self.noise_decay_s, decision),
+            belief_freeze_steps: self.belief_freeze_s.map(|s| steps_for(s, decision)),
             dense_reward_scale: if self.dense_reward_per_s { tau } else { 1.0 },
+            action_repeat: repeat,
         }
     }
 
@@ -117,6 +131,7 @@ impl TimeScales {
             ("learning_starts_s", self.learning_starts_s, 0.0),
             ("noise_decay_s", self.noise_decay_s, 0.0),
             ("belief_freeze_s", self.belief_freeze_s.unwrap_or(0.0), 0.0),
+            ("action_repeat_s", self.action_repeat_s.unwrap_or(0.0), 0.0),
         ] {
             if !(v.is_finite() && v >= min) {
                 return Err(format!(
@@ -177,14 +192,34 @@ mod tests {
         assert_eq!(c, AgentConfig::tuned());
     }
 
+    /// The `tuned` preset with a decision every env step, at `tau`.
+    fn tuned_without_repeat(tau: f64) -> AgentConfig {
+        AgentConfig {
+            time_scales: Some(TimeScales {
+                action_repeat_s: None,
+                ..AgentConfig::tuned_time_scales()
+            }),
+            ..AgentConfig::tuned()
+        }
+        .at_tau(tau)
+    }
+
     #[test]
     fn step_counts_scale_with_tau_and_the_horizon_in_seconds_stays() {
-        let d0 = AgentConfig::preset_at(Preset::Tuned, Level::D0.tau()).unwrap();
+        let d0 = tuned_without_repeat(Level::D0.tau());
+        assert_eq!(
+            d0,
+            AgentConfig {
+                time_scales: d0.time_scales,
+                ..AgentConfig::tuned()
+            }
+        );
         let scales = d0.time_scales.unwrap();
         for level in Level::ALL {
             let tau = level.tau();
-            let c = AgentConfig::preset_at(Preset::Tuned, tau).unwrap();
+            let c = tuned_without_repeat(tau);
             c.validate().unwrap();
+            assert_eq!(c.action_repeat, 1);
             let k = Level::D0.tau() / tau;
             let scaled = |n: usize| (n as f64 * k).round() as usize;
             assert_eq!(c.bptt_window, scaled(d0.bptt_window), "{level}");
@@ -209,7 +244,7 @@ mod tests {
             assert_eq!(c.replay_capacity, d0.replay_capacity);
             assert_eq!(c.sequence_capacity, d0.sequence_capacity);
         }
-        let d3 = AgentConfig::preset_at(Preset::Tuned, Level::D3.tau()).unwrap();
+        let d3 = tuned_without_repeat(Level::D3.tau());
         assert_eq!(
             (
                 d3.bptt_window,
@@ -222,6 +257,58 @@ mod tests {
         );
         assert!((d3.gamma - 0.95f64.powf(0.1)).abs() < 1e-15);
         assert!((scales.horizon_s() - 19.4957).abs() < 1e-3);
+    }
+
+    #[test]
+    fn holding_each_action_for_a_second_makes_every_level_decide_like_d0() {
+        let d0 = AgentConfig::preset_at(Preset::Tuned, Level::D0.tau()).unwrap();
+        assert_eq!(d0.action_repeat, 1);
+        for (level, k) in Level::ALL.into_iter().zip([1, 2, 5, 10]) {
+            let c = AgentConfig::preset_at(Preset::Tuned, level.tau()).unwrap();
+            c.validate().unwrap();
+            assert_eq!(c.action_repeat, k, "{level}");
+            // Every count is in decisions of k·τ = 1 s: D0's, bit for bit.
+            assert_eq!(c.gamma.to_bits(), d0.gamma.to_bits(), "{level}");
+            assert_eq!(
+                (
+                    c.bptt_window,
+                    c.belief_update_every,
+                    c.belief_learning_starts,
+                    c.learning_starts,
+                    c.noise_decay_steps,
+                    c.belief_freeze_steps
+                ),
+                (
+                    d0.bptt_window,
+                    d0.belief_update_every,
+                    d0.belief_learning_starts,
+                    d0.learning_starts,
+                    d0.noise_decay_steps,
+                    d0.belief_freeze_steps
+                )
+            );
+            // The dense weight is per env step: the k steps of a decision earn k·τ = 1 s.
+            assert_eq!(c.dense_reward_scale, level.tau());
+        }
+        // Holds round to whole env steps, at least one.
+        let hold = |s: f64, tau: f64| {
+            TimeScales {
+                action_repeat_s: Some(s),
+                ..AgentConfig::tuned_time_scales()
+            }
+            .for_tau(tau)
+        };
+        assert_eq!(hold(0.45, 0.2).action_repeat, 2);
+        assert_eq!(hold(0.04, 0.1).action_repeat, 1);
+        let st = hold(0.45, 0.2);
+        assert_eq!(st.bptt_window, 40);
+        assert!((st.gamma - 0.95f64.powf(0.4)).abs() < 1e-15);
+        assert!(TimeScales {
+            action_repeat_s: Some(f64::NAN),
+            ..AgentConfig::tuned_time_scales()
+        }
+        .validate()
+        .is_err());
     }
 
     #[test]
@@ -252,6 +339,7 @@ mod tests {
             noise_decay_s: 0.0,
             belief_freeze_s: None,
             dense_reward_per_s: true,
+            action_repeat_s: None,
         };
         let st = s.for_tau(1.0);
         assert_eq!(st.dense_reward_scale, 1.0);

@@ -410,12 +410,13 @@ pub fn train(s: &TrainSettings, stop: Arc<AtomicBool>) -> Result<TrainSummary> {
     let first_seeds: Vec<u64> = (0..n as u64)
         .map(|k| train_seed(s.seed, learner.progress.episodes_started + k))
         .collect();
-    let (env, first) = rt.block_on(BatchEnv::create(
+    let (mut env, first) = rt.block_on(BatchEnv::create(
         client.clone(),
         s.spec,
         &first_seeds,
         false,
     ))?;
+    env.set_action_repeat(cfg.action_repeat);
     let mut selector = s
         .validation
         .map(|v| Selector::open(&s.run_dir, v))
@@ -788,6 +789,7 @@ mod tests {
             detected: false,
             outcome,
             terminated: outcome.is_some_and(|o| o != Outcome::Timeout),
+            steps: Vec::new(),
         };
         // A plain step: 0.2 · (−0.5) + 20 · 0.01 = 0.1.
         let r = training_reward(&cfg, &sensed(-0.5, None), 0.01);
