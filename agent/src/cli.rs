@@ -198,19 +198,8 @@ fn with_action_repeat(cfg: AgentConfig, seconds: f64, tau: f64) -> Result<AgentC
     if !(seconds.is_finite() && seconds >= 0.0) {
         bail!("--action-repeat {seconds}: must be a finite number of seconds ≥ 0");
     }
-    let Some(mut ts) = cfg.time_scales else {
-        bail!(
-            "--action-repeat: the {} preset has no time scales in seconds to convert; use \
-             --preset tuned",
-            cfg.preset
-        );
-    };
-    ts.action_repeat_s = (seconds > 0.0).then_some(seconds);
-    Ok(AgentConfig {
-        time_scales: Some(ts),
-        ..cfg
-    }
-    .at_tau(tau))
+    cfg.with_action_repeat_s((seconds > 0.0).then_some(seconds), tau)
+        .map_err(|e| anyhow::anyhow!("--action-repeat: {e}; use --preset tuned"))
 }
 
 fn train_settings(a: TrainArgs) -> Result<TrainSettings> {

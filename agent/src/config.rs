@@ -362,6 +362,30 @@ impl AgentConfig {
         self
     }
 
+    /// This config with each action held for `seconds` of flight (none = a decision every env
+    /// step) and its step fields converted anew at env step `tau` (s). Only a config with
+    /// time scales in seconds has a hold to set.
+    pub fn with_action_repeat_s(
+        self,
+        seconds: Option<f64>,
+        tau: f64,
+    ) -> Result<AgentConfig, String> {
+        let Some(ts) = self.time_scales else {
+            return Err(format!(
+                "the {} preset has no time scales in seconds to convert",
+                self.preset
+            ));
+        };
+        Ok(AgentConfig {
+            time_scales: Some(TimeScales {
+                action_repeat_s: seconds,
+                ..ts
+            }),
+            ..self
+        }
+        .at_tau(tau))
+    }
+
     /// Width of the recognition input: O (9), the flag, A_{t−1} (2) and, with (O, A, R),
     /// R_{t−1}.
     pub fn recognition_input_dim(&self) -> i64 {

@@ -81,23 +81,18 @@ pub struct StepMetrics {
 }
 
 impl Sensed {
-    /// One decision from the env steps it was held for (at least one; only the last may have
-    /// ended the episode): the last step's observation, truth and outcome; the summed reward
-    /// (what the decision earned); detected if any step detected. The percept's reward, which
-    /// the recognition net reads, is the mean per step, so that its scale does not depend on
-    /// how long an action is held (docs/agent.md, held actions).
-    fn held(mut steps: Vec<Sensed>) -> Sensed {
-        let mut last = steps.pop().expect("a held action takes at least one step");
-        if steps.is_empty() {
-            return last;
-        }
-        let mut metrics: Vec<StepMetrics> = steps.iter().flat_map(|s| s.steps.clone()).collect();
-        metrics.append(&mut last.steps);
-        last.reward = metrics.iter().map(|m| m.reward).sum();
-        last.detected = metrics.iter().any(|m| m.detected);
-        last.percept.reward = (last.reward / metrics.len() as f64) as f32;
-        last.steps = metrics;
-        last
+    /// This decision continued by `next`, one more env step of the same held action: the
+    /// last step's observation, truth and outcome; the summed reward (what the decision
+    /// earned); detected if any step detected; every step kept for the metrics. The percept's
+    /// reward, which the recognition net reads, is the mean per step, so that its scale does
+    /// not depend on how long an action is held (docs/agent.md, held actions).
+    fn then(mut self, mut next: Sensed) -> Sensed {
+        self.steps.append(&mut next.steps);
+        next.steps = self.steps;
+        next.reward += self.reward;
+        next.detected |= self.detected;
+        next.percept.reward = (next.reward / next.steps.len() as f64) as f32;
+        next
     }
 }
 
@@ -295,7 +290,7 @@ impl BatchEnv {
         };
         let (repeat, v_max) = (self.repeat, self.v_max);
         tokio::spawn(async move {
-            let mut held: Vec<Vec<Sensed>> = vec![Vec::with_capacity(repeat); ids.len()];
+            let mut held: Vec<Option<Sensed>> = vec![None; ids.len()];
             let mut live: Vec<usize> = (0..ids.len()).collect();
             for _ in 0..repeat {
                 let items = live
@@ -322,26 +317,27 @@ impl BatchEnv {
                     live.len()
                 );
                 for (&i, r) in live.iter().zip(&reply.results) {
-                    held[i].push(sensed_step(r.result.as_ref(), v_max)?);
+                    let step = sensed_step(r.result.as_ref(), v_max)?;
+                    held[i] = Some(match held[i].take() {
+                        None => step,
+                        Some(before) => before.then(step),
+                    });
                 }
-                live.retain(|&i| held[i].last().is_some_and(|s| s.outcome.is_none()));
+                live.retain(|&i| held[i].as_ref().is_some_and(|s| s.outcome.is_none()));
                 if live.is_empty() {
                     break;
                 }
             }
-            Ok(held.into_iter().map(Sensed::held).collect())
+            // Every episode takes the first step (repeat ≥ 1), so every slot has a result.
+            held.into_iter()
+                .map(|s| s.context("a decision took no step"))
+                .collect()
         })
     }
 
-    /// The results of one decision, in the order of its slots.
-    pub async fn finish_step(&self, pending: PendingStep, n: usize) -> Result<Vec<Sensed>> {
-        let sensed = pending.await??;
-        ensure!(
-            sensed.len() == n,
-            "a decision returned {} results for {n} episodes",
-            sensed.len()
-        );
-        Ok(sensed)
+    /// The results of one decision, one per slot of [`BatchEnv::start_step`], in its order.
+    pub async fn finish_step(&self, pending: PendingStep) -> Result<Vec<Sensed>> {
+        pending.await?
     }
 
     /// Resets the episodes in `slots` with the given seeds, concurrently.

@@ -235,7 +235,7 @@ pub fn play(
             let _g = rt.enter();
             env.start_step(&active, &actions)
         };
-        let results = rt.block_on(env.finish_step(pending, active.len()))?;
+        let results = rt.block_on(env.finish_step(pending))?;
         let mut ended = Vec::new();
         for (&slot, r) in active.iter().zip(results) {
             trackers[slot].record(&r);

@@ -194,14 +194,9 @@ mod tests {
 
     /// The `tuned` preset with a decision every env step, at `tau`.
     fn tuned_without_repeat(tau: f64) -> AgentConfig {
-        AgentConfig {
-            time_scales: Some(TimeScales {
-                action_repeat_s: None,
-                ..AgentConfig::tuned_time_scales()
-            }),
-            ..AgentConfig::tuned()
-        }
-        .at_tau(tau)
+        AgentConfig::tuned()
+            .with_action_repeat_s(None, tau)
+            .unwrap()
     }
 
     #[test]

@@ -484,7 +484,7 @@ pub fn train(s: &TrainSettings, stop: Arc<AtomicBool>) -> Result<TrainSummary> {
         };
         // The server steps while we learn from what is already stored.
         learner.learn(n, &mut losses);
-        let results = rt.block_on(env.finish_step(pending, n))?;
+        let results = rt.block_on(env.finish_step(pending))?;
         for (slot, a) in sent.iter().enumerate() {
             filter.set_action(slot, [a[0] as f32, a[1] as f32]);
         }

@@ -16,7 +16,7 @@ fn decide(rt: &tokio::runtime::Runtime, env: &BatchEnv, action: [f64; 2]) -> Sen
         let _guard = rt.enter();
         env.start_step(&[0], &[action])
     };
-    let mut out = rt.block_on(env.finish_step(pending, 1)).unwrap();
+    let mut out = rt.block_on(env.finish_step(pending)).unwrap();
     assert_eq!(out.len(), 1);
     out.remove(0)
 }
