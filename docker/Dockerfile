@@ -10,7 +10,10 @@
 FROM rust:1-slim-bookworm AS builder
 WORKDIR /src
 # protoc comes from the protoc-bin-vendored crate, so no system protobuf is needed; gcc (in
-# this image) builds ring for rustls.
+# this image) builds ring for rustls, and with make it builds jemalloc, the server's allocator.
+RUN apt-get update \
+    && apt-get install -y --no-install-recommends make \
+    && rm -rf /var/lib/apt/lists/*
 COPY . .
 RUN cargo build --release --locked -p explorer-server \
     && cp target/release/explorer-server /usr/local/bin/explorer-server

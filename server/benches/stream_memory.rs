@@ -9,12 +9,16 @@
 //! - `replies`: small requests with large replies (a 256-item StepBatch, RESULT_DETAIL_FULL,
 //!   about 120 kB), each stream over episodes of its own.
 //!
-//! Prints, per scenario: RSS at the start, the peak, and the RSS 10 s after the clients
-//! cancelled. Targets (issue 14): peak < 512 MB, and back within 1.5 × the start within 10 s
-//! (for `replies`, whose 8 192 episodes are still held and have grown their trails, the
-//! settled figure includes them). The anonymous part of the resident set is printed too: the
-//! rest is the binary's own code, paged in from its file as the load reaches code the start did
-//! not (about 1 MB), which is not memory the server keeps back.
+//! Each scenario runs two bursts of load against one server, each followed by 10 s with no
+//! client. Prints, per scenario: RSS at the start, the peak, and the RSS 10 s after each
+//! burst's clients cancelled. Targets (issue 14): peak < 512 MB, and back within 1.5 × the
+//! start within 10 s. The second burst shows whether what the first left grows with each burst
+//! or is the warm server's own state. For `replies`, whose 8 192 episodes are held through the
+//! bursts and have grown their trails, the settled figures include them; it then closes them
+//! and compares the RSS 3 s later with the server's before they were created. The anonymous
+//! part of the resident set is printed too: the rest is the binary's own code, paged in from
+//! its file as the load reaches code the start did not (about 1 MB), which is not memory the
+//! server keeps back.
 //!
 //! `cargo bench -p explorer-server --bench stream_memory` (add `-- --seconds N` to change the
 //! load phase, default 5). `cargo test --benches` runs it briefly.
@@ -33,6 +37,8 @@ const CONNECTIONS: usize = 8;
 const STREAMS: usize = 4;
 /// Items of a batch of the `replies` scenario.
 const BATCH: usize = 256;
+/// Bursts of load per scenario, each followed by 10 s without clients.
+const BURSTS: usize = 2;
 
 /// A field of the server's /proc status, MB: `VmRSS` (the resident set) or `RssAnon` (its
 /// anonymous part: the heap and stacks, without the binary's code paged in from its file).
@@ -129,32 +135,31 @@ async fn request_of(
     }
 }
 
-/// Runs one scenario against a fresh server; returns (start, peak, after 10 s) RSS and
-/// (start, after 10 s) anonymous RSS, MB.
-fn scenario(name: &str, load: Duration) -> ((f64, f64, f64), (f64, f64)) {
-    let (mut child, addr) = start_server();
-    let pid = child.id();
+/// Memory figures of one scenario, MB: the resident set (and its anonymous part) at the start
+/// and 10 s after each burst's clients went away, and the peak over every burst.
+struct Figures {
+    start: f64,
+    start_anon: f64,
+    peak: f64,
+    settled: Vec<f64>,
+    settled_anon: Vec<f64>,
+    /// `replies` only: before its episodes were created, and 3 s after they were closed.
+    episodes: Option<(f64, f64)>,
+}
+
+/// Runs every stream of `requests` against the server for `load`, then drops every client and
+/// connection; returns the peak RSS seen meanwhile.
+fn burst(pid: u32, addr: SocketAddr, requests: &[pb::StreamStepsRequest], load: Duration) -> f64 {
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
         .build()
         .expect("a runtime");
-    let (start, start_anon, peak) = runtime.block_on(async {
-        let mut setup = connect(addr).await;
-        // Each stream of the `replies` scenario steps its own episodes.
+    let peak = runtime.block_on(async {
         let mut clients = Vec::new();
         for _ in 0..CONNECTIONS {
             clients.push(connect(addr).await);
         }
-        let mut requests = Vec::new();
-        for _ in 0..CONNECTIONS * STREAMS {
-            requests.push(request_of(name, &mut setup).await);
-            if name == "requests" {
-                break;
-            }
-        }
-        tokio::time::sleep(Duration::from_millis(300)).await;
-        let (start, start_anon) = (rss_mb(pid), status_mb(pid, "RssAnon"));
         let stop = Instant::now() + load;
         let mut tasks = Vec::new();
         for (k, request) in
@@ -188,7 +193,7 @@ fn scenario(name: &str, load: Duration) -> ((f64, f64, f64), (f64, f64)) {
                 sender.abort();
             }));
         }
-        let mut peak = start;
+        let mut peak = 0.0f64;
         while Instant::now() < stop {
             tokio::time::sleep(Duration::from_millis(100)).await;
             peak = peak.max(rss_mb(pid));
@@ -196,20 +201,81 @@ fn scenario(name: &str, load: Duration) -> ((f64, f64, f64), (f64, f64)) {
         for task in tasks {
             task.abort();
         }
-        (start, start_anon, peak)
+        peak
     });
     // Every client and connection goes away with the runtime.
     runtime.shutdown_timeout(Duration::from_secs(1));
-    let mut settled = f64::NAN;
-    let cancelled = Instant::now();
-    while cancelled.elapsed() < Duration::from_secs(10) {
-        std::thread::sleep(Duration::from_millis(100));
-        settled = rss_mb(pid);
+    peak
+}
+
+/// Runs one scenario against a fresh server: `BURSTS` bursts of load, each followed by 10 s
+/// with no client. A second burst that settles where the first did shows that what the first
+/// left is the warm server's own state, not memory that grows with each burst.
+fn scenario(name: &str, load: Duration) -> Figures {
+    let (mut child, addr) = start_server();
+    let pid = child.id();
+    let setup = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .expect("a runtime");
+    let (requests, before_episodes) = setup.block_on(async {
+        let mut client = connect(addr).await;
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let before = rss_mb(pid);
+        let mut requests = Vec::new();
+        for _ in 0..CONNECTIONS * STREAMS {
+            requests.push(request_of(name, &mut client).await);
+            if name == "requests" {
+                break;
+            }
+        }
+        (requests, before)
+    });
+    std::thread::sleep(Duration::from_millis(300));
+    let (start, start_anon) = (rss_mb(pid), status_mb(pid, "RssAnon"));
+    let mut figures = Figures {
+        start,
+        start_anon,
+        peak: start,
+        settled: Vec::new(),
+        settled_anon: Vec::new(),
+        episodes: None,
+    };
+    for _ in 0..BURSTS {
+        figures.peak = figures.peak.max(burst(pid, addr, &requests, load));
+        let cancelled = Instant::now();
+        let mut settled = f64::NAN;
+        while cancelled.elapsed() < Duration::from_secs(10) {
+            std::thread::sleep(Duration::from_millis(100));
+            settled = rss_mb(pid);
+        }
+        figures.settled.push(settled);
+        figures.settled_anon.push(status_mb(pid, "RssAnon"));
     }
-    let settled_anon = status_mb(pid, "RssAnon");
+    if name == "replies" {
+        let closed = setup.block_on(async {
+            let mut client = connect(addr).await;
+            for request in &requests {
+                let Some(In::StepBatch(batch)) = &request.request else {
+                    continue;
+                };
+                for id in &batch.episode_ids {
+                    client
+                        .close_episode(pb::CloseEpisodeRequest {
+                            episode_id: id.clone(),
+                        })
+                        .await
+                        .expect("close");
+                }
+            }
+            tokio::time::sleep(Duration::from_secs(3)).await;
+            rss_mb(pid)
+        });
+        figures.episodes = Some((before_episodes, closed));
+    }
     let _ = child.kill();
     let _ = child.wait();
-    ((start, peak, settled), (start_anon, settled_anon))
+    figures
 }
 
 fn main() {
@@ -222,27 +288,40 @@ fn main() {
         .and_then(|s| s.parse::<f64>().ok())
         .unwrap_or(5.0);
     if quick {
-        println!("stream memory bench: skipped without --bench (it takes ~30 s)");
+        println!("stream memory bench: skipped without --bench (it takes ~70 s)");
         return;
     }
     println!(
-        "stream memory bench: {CONNECTIONS} connections x {STREAMS} streams, {seconds} s of load, then 10 s after cancel"
+        "stream memory bench: {CONNECTIONS} connections x {STREAMS} streams, {BURSTS} bursts of {seconds} s of load, each then 10 s without clients"
     );
     for name in ["requests", "replies"] {
-        let ((start, peak, settled), (start_anon, settled_anon)) =
-            scenario(name, Duration::from_secs_f64(seconds));
-        // The `replies` scenario's episodes are still held after the cancel: their trails
-        // (the actions stepped, 16 bytes a step) are live memory, not memory kept back.
-        let held = if name == "replies" {
-            format!("; {} episodes still held", CONNECTIONS * STREAMS * BATCH)
-        } else {
-            String::new()
+        let f = scenario(name, Duration::from_secs_f64(seconds));
+        let within = |settled: &[f64], start: f64| settled.iter().all(|&s| s <= 1.5 * start);
+        let list = |v: &[f64]| {
+            v.iter()
+                .map(|x| format!("{x:.1}"))
+                .collect::<Vec<_>>()
+                .join(", ")
         };
         println!(
-            "{name:<9} RSS start {start:7.1} MB  peak {peak:7.1} MB  10 s after cancel {settled:7.1} MB  (peak < 512: {}, settled <= 1.5 x start: {}{held})\n          of which anonymous: start {start_anon:7.1} MB, 10 s after cancel {settled_anon:7.1} MB (<= 1.5 x start: {})",
-            peak < 512.0,
-            settled <= 1.5 * start,
-            settled_anon <= 1.5 * start_anon,
+            "{name:<9} RSS start {:7.1} MB  peak {:7.1} MB  10 s after each burst {} MB  (peak < 512: {}, settled <= 1.5 x start: {})\n          of which anonymous: start {:7.1} MB, 10 s after each burst {} MB",
+            f.start,
+            f.peak,
+            list(&f.settled),
+            f.peak < 512.0,
+            within(&f.settled, f.start),
+            f.start_anon,
+            list(&f.settled_anon),
         );
+        // The `replies` scenario's episodes are held through the bursts: their trails (the
+        // actions stepped, 16 bytes a step) are live memory, so its figure to compare is the
+        // one after they are closed, against the server before they were created.
+        if let Some((before, closed)) = f.episodes {
+            println!(
+                "          its {} episodes closed: {closed:.1} MB 3 s later, against {before:.1} MB before they were created (<= 1.5 x: {})",
+                CONNECTIONS * STREAMS * BATCH,
+                closed <= 1.5 * before,
+            );
+        }
     }
 }

@@ -1,31 +1,48 @@
 //! The allocator of the `explorer-server` binary (and of the gRPC bench, which measures it):
-//! mimalloc, and the settings the server gives it.
+//! jemalloc, and the settings the server gives it.
 //!
-//! Why mimalloc: a StepBatch decodes, allocates and frees a few small objects per item on the
-//! server and on a Rust client; with glibc's malloc that was ~17 % of the CPU of a
-//! StepBatch(256), and mimalloc cut the CPU per env-step by about a fifth (README, benchmarks).
+//! Why not the system allocator: a StepBatch decodes, allocates and frees a few small objects
+//! per item on the server and on a Rust client; with glibc's malloc that was ~17 % of the CPU
+//! of a StepBatch(256) (README, benchmarks).
 //!
-//! Why settings: mimalloc gives freed memory back to the system only when later allocator
-//! activity purges it, one purge delay (1 s) after the free. A server that goes quiet after a
-//! burst, such as 32 streams of 1 MB requests cancelled at once, then keeps the burst's memory:
-//! 147 MB held 10 s after the clients left, against 22 MB before they came (`cargo bench -p
-//! explorer-server --bench stream_memory`). With `MIMALLOC_PURGE_DELAY=0` mimalloc gives pages
-//! back when they are freed, and the same run settles at 26–50 MB. Purged memory that is used
-//! again is faulted in again; with transparent huge pages each such fault zeroes 2 MB, which
-//! took 14–36 % of the server's CPU in a StepBatch(256) profile, so `MIMALLOC_ALLOW_THP=0` turns
-//! them off for the process (faults of 4 kB pages instead).
+//! Why jemalloc, with these settings: a server that goes quiet after a burst, such as 32
+//! streams of 1 MB requests cancelled at once, must give the burst's memory back. Memory freed
+//! by one thread is returned to the system by jemalloc's own background thread once it has been
+//! unused for `dirty_decay_ms`, whatever the threads that allocated it do next. mimalloc, which
+//! the server used before, returns a page only through the thread that owns it: a tokio worker
+//! or a blocking-pool thread that parks after the burst keeps its pages until it allocates
+//! again. `cargo bench -p explorer-server --bench stream_memory` (2026-12-20, 3 interleaved
+//! rounds of two bursts each; docs/results/benchmarks.md): after 32 streams of 1 MB requests,
+//! mimalloc (purge delay 0) settled at 13.7–14.6 MB from a start of 9.1–9.3 MB, over 1.5 × its
+//! start in every round, and jemalloc with these settings at 11.7–12.4 MB from 10.0–10.2 MB;
+//! 3 s after the `replies` scenario's 8 192 episodes were closed, mimalloc held 11.5–34.4 MB
+//! and jemalloc 13.5–13.6 MB (9.0–10.1 MB before they were created). jemalloc was also as fast
+//! or faster in every StepBatch figure of the gRPC bench (FULL replies of 256 items: 302–322 k
+//! env-steps/s against 65–211 k). That was not profiled; the likely cause is mimalloc's zero
+//! purge delay, which returns pages at once and faults them in again on the next call.
+//! `thp:never` keeps transparent huge pages off jemalloc's memory: a fault on a purged huge page
+//! zeroes 2 MB, which took 14–36 % of the server's CPU in a StepBatch(256) profile under
+//! mimalloc's default.
 //!
-//! mimalloc reads its options from the environment once, when the process starts and before
-//! `main`, and this crate forbids `unsafe` (which setting them through its C API would need). So
-//! [`exec_with_settings`] starts the binary again, as the same process (`exec`: same pid, same
-//! file descriptors, same arguments), with the variables set. A value the user set is kept
-//! (`MIMALLOC_PURGE_DELAY=1000` and `MIMALLOC_ALLOW_THP=1` are mimalloc's own defaults).
+//! jemalloc reads its options from the environment once, when it initializes at the process's
+//! first allocation (which may come before `main`), and this crate forbids `unsafe` (which
+//! setting them through `mallctl` would need).
+//! So [`exec_with_settings`] starts the binary again, as the same process (`exec`: same pid,
+//! same file descriptors, same arguments), with the variable set. A value the user set is kept
+//! (an empty `_RJEM_MALLOC_CONF` gives jemalloc's own defaults).
 
-pub use mimalloc::MiMalloc as Allocator;
+/// jemalloc does not build for MSVC targets: there the server uses the system allocator.
+#[cfg(target_env = "msvc")]
+pub use std::alloc::System as Allocator;
+#[cfg(not(target_env = "msvc"))]
+pub use tikv_jemallocator::Jemalloc as Allocator;
 
-/// The variables, and the values the server runs with unless the user set them.
-pub const SETTINGS: [(&str, &str); 2] =
-    [("MIMALLOC_PURGE_DELAY", "0"), ("MIMALLOC_ALLOW_THP", "0")];
+/// The variables, and the values the server runs with unless the user set them. The prefix
+/// `_RJEM_` is the one tikv-jemallocator builds jemalloc with.
+pub const SETTINGS: [(&str, &str); 1] = [(
+    "_RJEM_MALLOC_CONF",
+    "background_thread:true,dirty_decay_ms:1000,muzzy_decay_ms:0,thp:never",
+)];
 
 /// The settings the user has not set, given how to read a variable: those the binary must start
 /// again with.
@@ -40,8 +57,8 @@ pub fn missing(
 
 /// Replaces this process by the same binary, with the same arguments, and [`SETTINGS`] set,
 /// unless they are set already. Returns only when nothing was replaced: every variable was
-/// set, or the binary cannot be found or started again (then the server runs with mimalloc's
-/// defaults, which changes nothing but how soon memory is returned and how pages are faulted).
+/// set, or the binary cannot be found or started again (then the server runs with jemalloc's
+/// defaults, which changes nothing but how soon memory is returned).
 #[cfg(unix)]
 pub fn exec_with_settings() {
     use std::os::unix::process::CommandExt;
@@ -61,7 +78,7 @@ pub fn exec_with_settings() {
     let _failed = command.args(args).envs(missing).exec();
 }
 
-/// Elsewhere there is no `exec`: the server runs with mimalloc's defaults.
+/// Elsewhere there is no `exec`: the server runs with jemalloc's defaults.
 #[cfg(not(unix))]
 pub fn exec_with_settings() {}
 
@@ -72,8 +89,8 @@ mod tests {
     #[test]
     fn a_value_the_user_set_is_kept() {
         assert_eq!(missing(|_| None), SETTINGS.to_vec());
-        assert!(missing(|_| Some("7".into())).is_empty());
-        let only_thp = missing(|name| (name == "MIMALLOC_PURGE_DELAY").then(|| "".into()));
-        assert_eq!(only_thp, vec![("MIMALLOC_ALLOW_THP", "0")]);
+        assert!(missing(|_| Some("narenas:2".into())).is_empty());
+        // An empty value is a value: jemalloc's defaults, as the user asked.
+        assert!(missing(|_| Some("".into())).is_empty());
     }
 }

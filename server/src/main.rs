@@ -11,7 +11,7 @@ use explorer_server::cli::{
 static ALLOCATOR: explorer_server::Allocator = explorer_server::Allocator;
 
 fn main() -> ExitCode {
-    // mimalloc's setting for giving memory back (see `allocator`): may start this binary again.
+    // The allocator setting for giving memory back (see `allocator`): may start this binary again.
     explorer_server::allocator::exec_with_settings();
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,

@@ -113,7 +113,7 @@ fn percentile(sorted: &[Duration], q: f64) -> Duration {
 }
 
 fn main() {
-    // mimalloc's settings of the explorer-server binary (this may start the bench again).
+    // The allocator settings of the explorer-server binary (this may start the bench again).
     explorer_server::allocator::exec_with_settings();
     // `cargo bench` passes `--bench`; `cargo test --all-targets` passes nothing and gets a
     // smoke run that only proves the bench still works.
