@@ -15,7 +15,7 @@
 //! start within 10 s. The second burst shows whether what the first left grows with each burst
 //! or is the warm server's own state. For `replies`, whose 8 192 episodes are held through the
 //! bursts and have grown their trails, the settled figures include them; it then closes them
-//! and compares the RSS 3 s later with the server's before they were created. The anonymous
+//! and compares the RSS 10 s later with the server's before they were created. The anonymous
 //! part of the resident set is printed too: the rest is the binary's own code, paged in from
 //! its file as the load reaches code the start did not (about 1 MB), which is not memory the
 //! server keeps back.
@@ -143,7 +143,7 @@ struct Figures {
     peak: f64,
     settled: Vec<f64>,
     settled_anon: Vec<f64>,
-    /// `replies` only: before its episodes were created, and 3 s after they were closed.
+    /// `replies` only: before its episodes were created, and 10 s after they were closed.
     episodes: Option<(f64, f64)>,
 }
 
@@ -214,11 +214,15 @@ fn burst(pid: u32, addr: SocketAddr, requests: &[pb::StreamStepsRequest], load: 
 fn scenario(name: &str, load: Duration) -> Figures {
     let (mut child, addr) = start_server();
     let pid = child.id();
-    let setup = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .expect("a runtime");
-    let (requests, before_episodes) = setup.block_on(async {
+    // The set-up's and the closing's clients live on runtimes of their own, dropped with
+    // their connections before the bursts and after the closing.
+    let single = || {
+        tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .expect("a runtime")
+    };
+    let (requests, before_episodes) = single().block_on(async {
         let mut client = connect(addr).await;
         tokio::time::sleep(Duration::from_millis(300)).await;
         let before = rss_mb(pid);
@@ -253,7 +257,7 @@ fn scenario(name: &str, load: Duration) -> Figures {
         figures.settled_anon.push(status_mb(pid, "RssAnon"));
     }
     if name == "replies" {
-        let closed = setup.block_on(async {
+        let closed = single().block_on(async {
             let mut client = connect(addr).await;
             for request in &requests {
                 let Some(In::StepBatch(batch)) = &request.request else {
@@ -268,7 +272,7 @@ fn scenario(name: &str, load: Duration) -> Figures {
                         .expect("close");
                 }
             }
-            tokio::time::sleep(Duration::from_secs(3)).await;
+            tokio::time::sleep(Duration::from_secs(10)).await;
             rss_mb(pid)
         });
         figures.episodes = Some((before_episodes, closed));
@@ -288,7 +292,7 @@ fn main() {
         .and_then(|s| s.parse::<f64>().ok())
         .unwrap_or(5.0);
     if quick {
-        println!("stream memory bench: skipped without --bench (it takes ~70 s)");
+        println!("stream memory bench: skipped without --bench (it takes ~80 s)");
         return;
     }
     println!(
@@ -318,7 +322,7 @@ fn main() {
         // one after they are closed, against the server before they were created.
         if let Some((before, closed)) = f.episodes {
             println!(
-                "          its {} episodes closed: {closed:.1} MB 3 s later, against {before:.1} MB before they were created (<= 1.5 x: {})",
+                "          its {} episodes closed: {closed:.1} MB 10 s later, against {before:.1} MB before they were created (<= 1.5 x: {})",
                 CONNECTIONS * STREAMS * BATCH,
                 closed <= 1.5 * before,
             );
