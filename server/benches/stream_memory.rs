@@ -56,6 +56,15 @@ fn rss_mb(pid: u32) -> f64 {
     status_mb(pid, "VmRSS")
 }
 
+/// How long the server is left without clients before its memory is read again.
+const SETTLE: Duration = Duration::from_secs(10);
+
+/// The server's resident set and its anonymous part, MB, after `SETTLE` with no client.
+fn settled_mb(pid: u32) -> (f64, f64) {
+    std::thread::sleep(SETTLE);
+    (rss_mb(pid), status_mb(pid, "RssAnon"))
+}
+
 fn start_server() -> (Child, SocketAddr) {
     let port = TcpListener::bind("127.0.0.1:0")
         .and_then(|l| l.local_addr())
@@ -135,15 +144,14 @@ async fn request_of(
     }
 }
 
-/// Memory figures of one scenario, MB: the resident set (and its anonymous part) at the start
+/// Memory figures of one scenario, MB: the resident set and its anonymous part at the start
 /// and 10 s after each burst's clients went away, and the peak over every burst.
 struct Figures {
-    start: f64,
-    start_anon: f64,
+    start: (f64, f64),
     peak: f64,
-    settled: Vec<f64>,
-    settled_anon: Vec<f64>,
-    /// `replies` only: before its episodes were created, and 10 s after they were closed.
+    settled: Vec<(f64, f64)>,
+    /// `replies` only: the resident set before its episodes were created, and 10 s after they
+    /// were closed.
     episodes: Option<(f64, f64)>,
 }
 
@@ -236,28 +244,19 @@ fn scenario(name: &str, load: Duration) -> Figures {
         (requests, before)
     });
     std::thread::sleep(Duration::from_millis(300));
-    let (start, start_anon) = (rss_mb(pid), status_mb(pid, "RssAnon"));
+    let start = (rss_mb(pid), status_mb(pid, "RssAnon"));
     let mut figures = Figures {
         start,
-        start_anon,
-        peak: start,
+        peak: start.0,
         settled: Vec::new(),
-        settled_anon: Vec::new(),
         episodes: None,
     };
     for _ in 0..BURSTS {
         figures.peak = figures.peak.max(burst(pid, addr, &requests, load));
-        let cancelled = Instant::now();
-        let mut settled = f64::NAN;
-        while cancelled.elapsed() < Duration::from_secs(10) {
-            std::thread::sleep(Duration::from_millis(100));
-            settled = rss_mb(pid);
-        }
-        figures.settled.push(settled);
-        figures.settled_anon.push(status_mb(pid, "RssAnon"));
+        figures.settled.push(settled_mb(pid));
     }
     if name == "replies" {
-        let closed = single().block_on(async {
+        single().block_on(async {
             let mut client = connect(addr).await;
             for request in &requests {
                 let Some(In::StepBatch(batch)) = &request.request else {
@@ -272,10 +271,8 @@ fn scenario(name: &str, load: Duration) -> Figures {
                         .expect("close");
                 }
             }
-            tokio::time::sleep(Duration::from_secs(10)).await;
-            rss_mb(pid)
         });
-        figures.episodes = Some((before_episodes, closed));
+        figures.episodes = Some((before_episodes, settled_mb(pid).0));
     }
     let _ = child.kill();
     let _ = child.wait();
@@ -300,22 +297,22 @@ fn main() {
     );
     for name in ["requests", "replies"] {
         let f = scenario(name, Duration::from_secs_f64(seconds));
-        let within = |settled: &[f64], start: f64| settled.iter().all(|&s| s <= 1.5 * start);
-        let list = |v: &[f64]| {
-            v.iter()
-                .map(|x| format!("{x:.1}"))
+        let list = |part: fn(&(f64, f64)) -> f64| {
+            f.settled
+                .iter()
+                .map(|x| format!("{:.1}", part(x)))
                 .collect::<Vec<_>>()
                 .join(", ")
         };
         println!(
             "{name:<9} RSS start {:7.1} MB  peak {:7.1} MB  10 s after each burst {} MB  (peak < 512: {}, settled <= 1.5 x start: {})\n          of which anonymous: start {:7.1} MB, 10 s after each burst {} MB",
-            f.start,
+            f.start.0,
             f.peak,
-            list(&f.settled),
+            list(|x| x.0),
             f.peak < 512.0,
-            within(&f.settled, f.start),
-            f.start_anon,
-            list(&f.settled_anon),
+            f.settled.iter().all(|x| x.0 <= 1.5 * f.start.0),
+            f.start.1,
+            list(|x| x.1),
         );
         // The `replies` scenario's episodes are held through the bursts: their trails (the
         // actions stepped, 16 bytes a step) are live memory, so its figure to compare is the

@@ -11,25 +11,20 @@
 //! unused for `dirty_decay_ms`, whatever the threads that allocated it do next. mimalloc, which
 //! the server used before, returns a page only through the thread that owns it: a tokio worker
 //! or a blocking-pool thread that parks after the burst keeps its pages until it allocates
-//! again. `cargo bench -p explorer-server --bench stream_memory` (2026-12-20, 3 interleaved
-//! rounds of two bursts each; docs/results/benchmarks.md): after 32 streams of 1 MB requests,
-//! mimalloc (purge delay 0) settled at 13.7–14.6 MB from a start of 9.1–9.3 MB, over 1.5 × its
-//! start in every round, and jemalloc with these settings at 11.7–12.4 MB from 10.0–10.2 MB;
-//! 3 s after the `replies` scenario's 8 192 episodes were closed, mimalloc held 11.5–34.4 MB
-//! and jemalloc 13.5–13.6 MB (9.0–10.1 MB before they were created). jemalloc was also as fast
-//! or faster in every StepBatch figure of the gRPC bench (FULL replies of 256 items: 302–322 k
-//! env-steps/s against 65–211 k). That was not profiled; the likely cause is mimalloc's zero
-//! purge delay, which returns pages at once and faults them in again on the next call.
+//! again. After 32 streams of 1 MB requests, mimalloc settled at 1.47–1.59 × its start and
+//! jemalloc with these settings at 1.16–1.22 ×, and jemalloc was as fast or faster in every
+//! StepBatch figure of the gRPC bench (`cargo bench -p explorer-server --bench stream_memory`
+//! and `-p explorer-tests --bench grpc`; the figures: docs/results/benchmarks.md, 2026-12-20).
 //! `thp:never` keeps transparent huge pages off jemalloc's memory: a fault on a purged huge page
 //! zeroes 2 MB, which took 14–36 % of the server's CPU in a StepBatch(256) profile under
 //! mimalloc's default.
 //!
 //! jemalloc reads its options from the environment once, when it initializes at the process's
 //! first allocation (which may come before `main`), and this crate forbids `unsafe` (which
-//! setting them through `mallctl` would need).
-//! So [`exec_with_settings`] starts the binary again, as the same process (`exec`: same pid,
-//! same file descriptors, same arguments), with the variable set. A value the user set is kept
-//! (an empty `_RJEM_MALLOC_CONF` gives jemalloc's own defaults).
+//! setting them through `mallctl` would need). So [`exec_with_settings`] starts the binary
+//! again, as the same process (`exec`: same pid, same file descriptors, same arguments), with
+//! the variable set. A value the user set is kept (an empty `_RJEM_MALLOC_CONF` gives
+//! jemalloc's own defaults).
 
 /// jemalloc does not build for MSVC targets: there the server uses the system allocator.
 #[cfg(target_env = "msvc")]
