@@ -2,7 +2,7 @@
 //! (the policy's own cost included, as a user would run it), and the cost of a reset.
 //!
 //! `cargo bench -p explorer-model --bench sim_step` prints one line per figure.
-//! Target: ≥ 2 M steps/s on one core at D0.
+//! Target: ≥ 5 M steps/s on one core at D0 (docs/results/benchmarks.md has the figures).
 
 use std::hint::black_box;
 use std::time::{Duration, Instant};

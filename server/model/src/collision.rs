@@ -36,6 +36,21 @@ pub fn bodies_collide(
     d < centre_to_surface(body_a, axis_a, &n) + centre_to_surface(body_b, axis_b, &(-n))
 }
 
+/// A bound on L(n) in every direction: r + height/2, at least the half-diagonal
+/// sqrt(r² + (height/2)²) that L never exceeds.
+fn reach(body: &Cylinder) -> f64 {
+    body.radius + 0.5 * body.height
+}
+
+/// Whether bodies at `pa` and `pb` are too far apart for Eq. 11 to hold whatever their axes:
+/// |pa − pb| beyond the sum of their [`reach`]es (widened by 1e-9 of itself, far more than the
+/// rounding of L). Where it is true, [`bodies_collide`] is false for any axes, so a caller may
+/// skip the test and the axes it needs; it costs no root or division.
+pub fn out_of_reach(pa: &Vec3, body_a: &Cylinder, pb: &Vec3, body_b: &Cylinder) -> bool {
+    let bound = (reach(body_a) + reach(body_b)) * (1.0 + 1e-9);
+    (pb - pa).norm_squared() > bound * bound
+}
+
 /// The point of the segment p0 → p1 closest to `q`.
 pub fn closest_point_on_segment(p0: &Vec3, p1: &Vec3, q: &Vec3) -> Vec3 {
     let d = p1 - p0;
@@ -97,6 +112,33 @@ mod tests {
             &up
         ));
         assert!(bodies_collide(&a, &BODY, &up, &a, &BODY, &up));
+    }
+
+    #[test]
+    fn out_of_reach_only_where_no_axes_collide() {
+        // Reach 0.06 + 0.06 = 0.12 km each: beyond 0.24 km no orientation can collide.
+        let a = Vec3::zeros();
+        assert!(out_of_reach(&a, &BODY, &Vec3::new(0.25, 0.0, 0.0), &BODY));
+        assert!(!out_of_reach(&a, &BODY, &Vec3::new(0.2, 0.0, 0.0), &BODY));
+        // Corner to corner along the diagonal: L = 0.06 √2 each, 0.1697 km in all, so at
+        // 0.169 km they collide and the bound must not say otherwise.
+        let n = Vec3::new(1.0, 0.0, 1.0).normalize();
+        let up = Vec3::new(0.0, 0.0, 1.0);
+        let b = n * 0.169;
+        assert!(bodies_collide(&a, &BODY, &up, &b, &BODY, &up));
+        assert!(!out_of_reach(&a, &BODY, &b, &BODY));
+        // Wherever the bound says out of reach, Eq. 11 agrees, over directions and axes.
+        for i in 0..200 {
+            let t = f64::from(i) * 0.031;
+            let dir = Vec3::new(t.cos() * t.sin(), (2.0 * t).sin(), t.cos()).normalize();
+            let axis = Vec3::new((3.0 * t).cos(), 0.5, (5.0 * t).sin()).normalize();
+            for d in [0.1, 0.16, 0.17, 0.2, 0.24, 0.2401, 0.3] {
+                let b = dir * d;
+                if out_of_reach(&a, &BODY, &b, &BODY) {
+                    assert!(!bodies_collide(&a, &BODY, &axis, &b, &BODY, &up), "{i} {d}");
+                }
+            }
+        }
     }
 
     #[test]

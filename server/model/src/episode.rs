@@ -6,9 +6,9 @@ use serde::{Deserialize, Serialize};
 use std::f64::consts::{FRAC_PI_2, PI};
 use std::fmt;
 
-use super::collision::{bodies_collide, closest_point_on_segment};
+use super::collision::{bodies_collide, closest_point_on_segment, out_of_reach};
 use super::entity::{AxisMode, Entity, EntityKind, Kinematics, Mobility, Radar, Signature};
-use super::geometry::{angle_between, direction, MapPoint, Vec3, HALF_WIDTH, H_MAX, H_MIN};
+use super::geometry::{direction, MapPoint, Vec3, HALF_WIDTH, H_MAX, H_MIN};
 use super::maneuver::{action_direction, maneuver};
 use super::observation::{Observation, TrackObservation, Truth};
 use super::params::{CollisionSampling, Cylinder, Params, RuleSet};
@@ -276,6 +276,12 @@ impl Episode {
 
     /// The privileged truth now (available in-process whatever `privileged_info` says).
     pub fn truth(&self) -> Truth {
+        self.truth_without_angle().with_angle(self.last_decision)
+    }
+
+    /// The truth with its behaviour angle left NaN: the geometry the reward needs, without the
+    /// angle's atan2, which a step computes only when its info reports the truth.
+    fn truth_without_angle(&self) -> Truth {
         let u = &self.entities[ATTACKER].kinematics.position;
         let s = &self.entities[DEFENDER].kinematics.position;
         let los = s - u;
@@ -283,9 +289,7 @@ impl Episode {
             displacement: MapPoint::from_world(u).displacement_to(MapPoint::from_world(s)),
             line_of_sight: [los.x, los.y, los.z],
             distance: los.norm(),
-            behaviour_angle: self
-                .last_decision
-                .map_or(f64::NAN, |(d, los)| angle_between(&d, &los) / PI),
+            behaviour_angle: f64::NAN,
         }
     }
 
@@ -336,7 +340,7 @@ impl Episode {
         self.collided = self.collides(&start);
         self.sense();
 
-        let truth = self.truth();
+        let truth = self.truth_without_angle();
         let ucav = MapPoint::from_world(&self.entities[ATTACKER].kinematics.position);
         self.reward_terms = reward(
             ucav,
@@ -366,7 +370,7 @@ impl Episode {
             reward: self.reward_terms.total(),
             terminated: self.outcome.is_some_and(Outcome::is_terminal),
             truncated: self.outcome == Some(Outcome::Timeout),
-            info: self.info_with(|| truth),
+            info: self.info_with(|| truth.with_angle(self.last_decision)),
         })
     }
 
@@ -396,6 +400,16 @@ impl Episode {
         let (u, s) = (&self.entities[ATTACKER], &self.entities[DEFENDER]);
         let p_u = u.kinematics.position;
         let p_s = s.kinematics.position;
+        // The UCAV's point nearest the station in the cycle (its end, or the swept segment's
+        // closest approach, no farther): beyond both bodies' reach there, neither test can hit,
+        // and the axes need not be computed (the common case of a search).
+        let nearest = match self.params.collision_sampling {
+            CollisionSampling::Discrete => p_u,
+            CollisionSampling::Swept => closest_point_on_segment(start, &p_u, &p_s),
+        };
+        if out_of_reach(&nearest, &u.body, &p_s, &s.body) {
+            return false;
+        }
         let axis_s = s.axis();
         if bodies_collide(&p_u, &u.body, &u.axis(), &p_s, &s.body, &axis_s) {
             return true;
@@ -405,14 +419,13 @@ impl Episode {
             CollisionSampling::Swept => {
                 // Closest approach of the straight segment flown in the cycle; the UCAV's axis
                 // there is the segment's direction.
-                let closest = closest_point_on_segment(start, &p_u, &p_s);
                 let seg = p_u - start;
                 let axis_u = if seg.norm() > 0.0 {
                     seg.normalize()
                 } else {
                     u.axis()
                 };
-                bodies_collide(&closest, &u.body, &axis_u, &p_s, &s.body, &axis_s)
+                bodies_collide(&nearest, &u.body, &axis_u, &p_s, &s.body, &axis_s)
             }
         }
     }

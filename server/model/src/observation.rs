@@ -3,7 +3,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::geometry::{MapPoint, DEPTH, HALF_WIDTH, H_MIN, WIDTH};
+use std::f64::consts::PI;
+
+use super::geometry::{angle_between, MapPoint, Vec3, DEPTH, HALF_WIDTH, H_MIN, WIDTH};
 
 /// Length of the normalized observation vector of Eq. 20.
 pub const OBSERVATION_LEN: usize = 9;
@@ -75,6 +77,17 @@ pub struct Truth {
     /// Behaviour angle q/π ∈ [0, 1] of the last action against the true line of sight at the
     /// moment it was chosen (Sec. VI-D); NaN before the first step.
     pub behaviour_angle: f64,
+}
+
+impl Truth {
+    /// This truth with the behaviour angle of `decision` (the last action's direction and the
+    /// true line of sight when it was chosen), NaN without one.
+    pub(crate) fn with_angle(self, decision: Option<(Vec3, Vec3)>) -> Truth {
+        Truth {
+            behaviour_angle: decision.map_or(f64::NAN, |(d, los)| angle_between(&d, &los) / PI),
+            ..self
+        }
+    }
 }
 
 #[cfg(test)]
