@@ -1,7 +1,8 @@
 //! Learner throughput without the server (issue 12 item 7): DDPG updates per second for a
-//! preset's networks on replayed batches, one torch thread, and ELBO updates per second.
+//! preset's networks on replayed batches, and ELBO updates per second, on one torch thread
+//! (`--threads T` for T intra-op threads).
 //!
-//!   cargo bench -p explorer-agent --bench update -- [--seconds S] [--rounds N]
+//!   cargo bench -p explorer-agent --bench update -- [--seconds S] [--rounds N] [--threads T]
 //!
 //! Each round measures DDPG (with the belief model off and on, so the state width is the
 //! preset's) and then the ELBO update, for S seconds each; the figures are printed per round
@@ -105,7 +106,12 @@ fn range(v: &[f64]) -> String {
 }
 
 fn main() {
-    tch::set_num_threads(1);
+    let threads = arg("--threads", 1.0);
+    if !(1.0..=64.0).contains(&threads) {
+        eprintln!("--threads {threads}: allowed 1 to 64");
+        std::process::exit(2);
+    }
+    tch::set_num_threads(threads as i32);
     tch::manual_seed(1);
     let seconds = arg("--seconds", 3.0);
     let rounds = arg("--rounds", 3.0) as usize;
