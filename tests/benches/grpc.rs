@@ -1,13 +1,15 @@
 //! The gRPC benchmark: client and server on this machine (the server in-process on its own
-//! runtime, the client on another, over loopback TCP). Prints unary Step latency p50/p99,
-//! StepBatch env-steps/s at batch 1, 16, 256 and 1024, pipelined stream steps/s, and the
-//! in-process model's steps/s in the same run, with each figure's ratio to the model and the
+//! runtime, the client on another, over loopback TCP). Prints unary Step latency p50/p99 and
+//! that of Steps sent in lockstep on one stream, StepBatch env-steps/s at batch 1, 16, 256 and
+//! 1024 as unary calls and as stream requests, pipelined stream steps/s, and the in-process
+//! model's steps/s in the same run, with each figure's ratio to the model and the
 //! targets of the served path (unary p50 <= 60 µs and p99 <= 150 µs; StepBatch(256) >= 1 M
 //! env-steps/s and >= 20 % of the model; StepBatch(1024) >= 1.5 M).
 //!
 //! Run: `cargo bench -p explorer-tests --bench grpc` (optionally `-- --quick`, or
 //! `-- --only PART` for a profile of one part: model, unary, batch, packed (the packed
-//! COLUMNS batches only), packed256, packed1024, pipelined, stream).
+//! COLUMNS batches only), packed256, packed1024, streambatch (packed StepBatches as
+//! StreamSteps requests), pipelined, stream).
 
 use std::time::{Duration, Instant};
 
@@ -212,6 +214,31 @@ fn main() {
                 ratio(rate),
             );
             unary = Some((p50, p99));
+            // The same steps as StreamSteps requests in lockstep: what a single env client
+            // (the Python ExplorerEnv) does, with no HTTP/2 stream per call.
+            let (tx, mut replies) = open_stream(&mut c, 2).await;
+            let mut lat = Vec::with_capacity(count as usize);
+            let cpu = cpu_time();
+            for tag in 0..count {
+                let s = Instant::now();
+                tx.send(pb::StreamStepsRequest {
+                    tag,
+                    request: Some(In::Step(step(&id, action(4, tag)))),
+                })
+                .await
+                .unwrap();
+                let reply = replies.message().await.unwrap().expect("a reply");
+                assert_eq!(reply.tag, tag);
+                lat.push(s.elapsed());
+            }
+            drop(tx);
+            let stream_cpu = cpu_per_step(cpu, count);
+            lat.sort_unstable();
+            println!(
+                "Step on a stream:        p50 {:>6.1} µs   p99 {:>6.1} µs   (lockstep StreamSteps requests, {count} calls, {stream_cpu})",
+                percentile(&lat, 0.5).as_secs_f64() * 1e6,
+                percentile(&lat, 0.99).as_secs_f64() * 1e6,
+            );
             let (tcp50, tcp99) = tcp_ping_pong(count as usize);
             println!(
                 "loopback TCP ping-pong:  p50 {:>6.1} µs   p99 {:>6.1} µs   (64 bytes each way, two threads, blocking reads: the floor under a round trip here)",
@@ -222,7 +249,7 @@ fn main() {
 
         // StepBatch.
         let mut ids = Vec::new();
-        if any_batch || part("pipelined") {
+        if any_batch || part("pipelined") || part("streambatch") {
             let t = Instant::now();
             for k in 0..1024 {
                 ids.push(create_episode(&mut c, request(10 + k)).await.0);
@@ -339,6 +366,62 @@ fn main() {
                     cpu_per_step(cpu, calls * 128),
                     ratio(rate),
                     pad = 18usize.saturating_sub(name.len()),
+                );
+            }
+        }
+
+        // StepBatch COLUMNS, packed, as StreamSteps requests: calls without an HTTP/2 stream
+        // of their own. `in_flight` disjoint episode sets of `size` items each, each set
+        // stepped again as soon as its reply is back (1: lockstep, as a vector env steps).
+        if part("streambatch") {
+            for (size, in_flight) in [(256usize, 1u64), (128, 2), (1024, 1)] {
+                let (tx, mut replies) = open_stream(&mut c, 4).await;
+                let set = |tag: u64| {
+                    let k = (tag % in_flight) as usize;
+                    &ids[k * size..(k + 1) * size]
+                };
+                let request = |tag: u64| pb::StreamStepsRequest {
+                    tag,
+                    request: Some(In::StepBatch(batch(
+                        size,
+                        tag,
+                        pb::ResultDetail::Columns,
+                        set(tag),
+                        true,
+                    ))),
+                };
+                let cpu = cpu_time();
+                let t = Instant::now();
+                for tag in 0..in_flight {
+                    tx.send(request(tag)).await.unwrap();
+                }
+                let (mut sent, mut got) = (in_flight, 0u64);
+                while let Some(reply) = replies.message().await.unwrap() {
+                    assert_eq!(reply.tag, got, "replies come in request order");
+                    got += 1;
+                    if t.elapsed() < budget {
+                        tx.send(request(sent)).await.unwrap();
+                        sent += 1;
+                    } else if got == sent {
+                        break;
+                    }
+                }
+                drop(tx);
+                let elapsed = t.elapsed();
+                let rate = (got * size as u64) as f64 / elapsed.as_secs_f64();
+                match (size, in_flight) {
+                    (1024, _) => best(&mut best1024, rate),
+                    _ => best(&mut best256, rate),
+                }
+                let name = format!("{in_flight} x {size} in flight on a stream");
+                println!(
+                    "StepBatch({name}):{:>pad$}{:>8.0} env-steps/s  ({} calls, {}; {:.3} of the model)",
+                    "",
+                    rate,
+                    got,
+                    cpu_per_step(cpu, got * size as u64),
+                    ratio(rate),
+                    pad = 36usize.saturating_sub(name.len()),
                 );
             }
         }
