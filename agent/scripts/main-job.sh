@@ -9,7 +9,9 @@
 # Environment: MINUTES (training budget, default 5), PRESET (paper|tuned, default tuned),
 # LEVEL (d0..d3, default d0), EPISODES (evaluation episodes, default 1000), SEED (default 1),
 # OUT (output directory, default out/agent-<level>-<preset>), PORT (default 50071),
-# VALIDATE (minutes of training between validations, default MINUTES/10; 0 = none),
+# VALIDATE (minutes of training between validations, default MINUTES/10 but at least 2; 0 =
+# none: validations count as training time, and in a 5-minute run every 30 s they took a fifth
+# of it on a slow VM),
 # NOISE (σ of the noisy evaluation, default 0.05), EXTRA (more `train` flags, e.g.
 # "--belief off").
 #
@@ -27,7 +29,7 @@ SEED="${SEED:-1}"
 PORT="${PORT:-50071}"
 OUT="${OUT:-out/agent-$LEVEL-$PRESET}"
 EXTRA="${EXTRA:-}"
-VALIDATE="${VALIDATE:-$(awk "BEGIN { print $MINUTES / 10 }")}"
+VALIDATE="${VALIDATE:-$(awk "BEGIN { m = $MINUTES / 10; print (m < 2 ? 2 : m) }")}"
 NOISE="${NOISE:-0.05}"
 
 scripts/setup-torch.sh
