@@ -212,7 +212,8 @@ class ExplorerServicer:
         many episodes. Requests are executed one after another in the order they arrive, and each
         gets exactly one reply, in the same order, so a client may pipeline (send many requests
         before reading). An error in one request is returned in its reply and does not end the
-        stream.
+        stream. A request here costs less than the same unary call, which opens an HTTP/2 stream of
+        its own: a client that steps in lockstep is fastest sending its requests on one stream.
         """
         context.set_code(grpc.StatusCode.UNIMPLEMENTED)
         context.set_details('Method not implemented!')
