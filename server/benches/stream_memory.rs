@@ -59,10 +59,15 @@ fn rss_mb(pid: u32) -> f64 {
 /// How long the server is left without clients before its memory is read again.
 const SETTLE: Duration = Duration::from_secs(10);
 
-/// The server's resident set and its anonymous part, MB, after `SETTLE` with no client.
+/// The server's resident set and its anonymous part, MB.
+fn memory_mb(pid: u32) -> (f64, f64) {
+    (rss_mb(pid), status_mb(pid, "RssAnon"))
+}
+
+/// [`memory_mb`] after `SETTLE` with no client.
 fn settled_mb(pid: u32) -> (f64, f64) {
     std::thread::sleep(SETTLE);
-    (rss_mb(pid), status_mb(pid, "RssAnon"))
+    memory_mb(pid)
 }
 
 fn start_server() -> (Child, SocketAddr) {
@@ -244,7 +249,7 @@ fn scenario(name: &str, load: Duration) -> Figures {
         (requests, before)
     });
     std::thread::sleep(Duration::from_millis(300));
-    let start = (rss_mb(pid), status_mb(pid, "RssAnon"));
+    let start = memory_mb(pid);
     let mut figures = Figures {
         start,
         peak: start.0,

@@ -106,12 +106,14 @@ fn tcp_ping_pong(count: usize) -> (Duration, Duration) {
     }
     drop(s);
     echo.join().unwrap();
-    lat.sort_unstable();
-    (percentile(&lat, 0.5), percentile(&lat, 0.99))
+    p50_p99(lat)
 }
 
-fn percentile(sorted: &[Duration], q: f64) -> Duration {
-    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
+/// The median and 99th percentile of `lat` (non-empty).
+fn p50_p99(mut lat: Vec<Duration>) -> (Duration, Duration) {
+    lat.sort_unstable();
+    let at = |q: f64| lat[((lat.len() - 1) as f64 * q).round() as usize];
+    (at(0.5), at(0.99))
 }
 
 fn main() {
@@ -203,8 +205,7 @@ fn main() {
             }
             let rate = count as f64 / t.elapsed().as_secs_f64();
             let unary_cpu = cpu_per_step(cpu, count);
-            lat.sort_unstable();
-            let (p50, p99) = (percentile(&lat, 0.5), percentile(&lat, 0.99));
+            let (p50, p99) = p50_p99(lat);
             println!(
                 "unary Step:              p50 {:>6.1} µs   p99 {:>6.1} µs   ({:.0} steps/s, {} calls, {unary_cpu}; {:.4} of the model)",
                 p50.as_secs_f64() * 1e6,
@@ -233,11 +234,11 @@ fn main() {
             }
             drop(tx);
             let stream_cpu = cpu_per_step(cpu, count);
-            lat.sort_unstable();
+            let (p50, p99) = p50_p99(lat);
             println!(
                 "Step on a stream:        p50 {:>6.1} µs   p99 {:>6.1} µs   (lockstep StreamSteps requests, {count} calls, {stream_cpu})",
-                percentile(&lat, 0.5).as_secs_f64() * 1e6,
-                percentile(&lat, 0.99).as_secs_f64() * 1e6,
+                p50.as_secs_f64() * 1e6,
+                p99.as_secs_f64() * 1e6,
             );
             let (tcp50, tcp99) = tcp_ping_pong(count as usize);
             println!(
@@ -409,10 +410,7 @@ fn main() {
                 drop(tx);
                 let elapsed = t.elapsed();
                 let rate = (got * size as u64) as f64 / elapsed.as_secs_f64();
-                match (size, in_flight) {
-                    (1024, _) => best(&mut best1024, rate),
-                    _ => best(&mut best256, rate),
-                }
+                best(if size == 1024 { &mut best1024 } else { &mut best256 }, rate);
                 let name = format!("{in_flight} x {size} in flight on a stream");
                 println!(
                     "StepBatch({name}):{:>pad$}{:>8.0} env-steps/s  ({} calls, {}; {:.3} of the model)",

@@ -20,7 +20,7 @@ mod seed;
 mod spec;
 
 pub use batch::{step_batch, AutoReset, BatchError, ItemStep};
-pub use collision::{bodies_collide, centre_to_surface, closest_point_on_segment, out_of_reach};
+pub use collision::{bodies_collide, centre_to_surface, closest_point_on_segment};
 pub use entity::{AxisMode, Entity, EntityKind, Kinematics, Mobility, Radar, Signature};
 pub use episode::{
     Episode, Outcome, StepInfo, StepResult, ATTACKER, DEFENDER, REGION_TOLERANCE, SPAWN_TRIES,
