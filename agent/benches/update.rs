@@ -12,6 +12,7 @@ use explorer_agent::agent::Agent;
 use explorer_agent::belief::{BeliefFilter, Percept, SequenceMemory, SequenceRecorder};
 use explorer_agent::config::{AgentConfig, ACTION_DIM};
 use explorer_agent::replay::{ReplayBuffer, Transitions};
+use rand_pcg::Pcg64Mcg;
 use std::time::{Duration, Instant};
 use tch::{Device, Kind, Tensor};
 
@@ -45,10 +46,11 @@ fn ddpg_rate(cfg: &AgentConfig, seconds: f64) -> f64 {
     let mut agent = Agent::new(cfg.clone(), Device::Cpu).expect("a valid preset");
     let replay = filled_replay(cfg);
     let until = Duration::from_secs_f64(seconds);
+    let mut rng = Pcg64Mcg::new(1);
     let started = Instant::now();
     let mut n = 0u64;
     while started.elapsed() < until {
-        let b = replay.sample(cfg.batch_size);
+        let b = replay.sample(cfg.batch_size, &mut rng);
         agent.ddpg.update(&b);
         n += 1;
     }
@@ -80,19 +82,16 @@ fn elbo_rate(cfg: &AgentConfig, seconds: f64) -> f64 {
             })
             .collect();
         let _state = filter
-            .observe(
-                agent.belief.as_ref(),
-                &all,
-                &percepts,
-                Some((&mut recorder, &mut memory)),
-            )
+            .observe(agent.belief.as_ref(), &all, &percepts, Some(&mut recorder))
             .expect("synthetic percepts");
+        recorder.drain_into(&mut memory);
     }
+    let mut rng = Pcg64Mcg::new(2);
     let until = Duration::from_secs_f64(seconds);
     let started = Instant::now();
     let mut n = 0u64;
     while started.elapsed() < until {
-        let batch = memory.sample(cfg.belief_batch);
+        let batch = memory.sample(cfg.belief_batch, &mut rng);
         agent.belief_update(&batch);
         n += 1;
     }

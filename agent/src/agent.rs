@@ -26,6 +26,31 @@ pub struct Agent {
 }
 
 /// File names inside a checkpoint directory.
+/// The belief model with its optimizer: what an ELBO update needs ([`Agent::split_mut`]).
+#[derive(Debug)]
+pub struct BeliefTrainer<'a> {
+    // Exclusive, though only read: a tensor is `Send` but not `Sync`, so only a `&mut` of
+    // one may go to another thread.
+    model: &'a mut BeliefModel,
+    opt: &'a mut AdaDelta,
+    grad_clip: f64,
+}
+
+impl BeliefTrainer<'_> {
+    /// One ELBO update (Eq. 19) on `batch`: AdaDelta ascends the ELBO, with the gradient
+    /// clipped to the config's `belief_grad_clip`.
+    pub fn update(&mut self, batch: &SequenceBatch) -> ElboTerms {
+        let terms = self.model.elbo(batch);
+        self.opt.minimize(&(-&terms.elbo), self.grad_clip);
+        terms
+    }
+
+    /// The model it trains.
+    pub fn model(&self) -> &BeliefModel {
+        self.model
+    }
+}
+
 const CONFIG: &str = "config.json";
 const BELIEF: &str = "belief.safetensors";
 const ACTOR: &str = "actor.safetensors";
@@ -58,10 +83,21 @@ impl Agent {
 
     /// One ELBO update (Eq. 19) on `batch`; `None` with the belief off.
     pub fn belief_update(&mut self, batch: &SequenceBatch) -> Option<ElboTerms> {
-        let (model, opt) = (self.belief.as_ref()?, self.belief_opt.as_mut()?);
-        let terms = model.elbo(batch);
-        opt.minimize(&(-&terms.elbo), self.cfg.belief_grad_clip);
-        Some(terms)
+        Some(self.split_mut().1?.update(batch))
+    }
+
+    /// DDPG and the belief model's learning half (none with the belief off), borrowed apart
+    /// so that they can learn on two threads: neither reads what the other writes.
+    pub fn split_mut(&mut self) -> (&mut Ddpg, Option<BeliefTrainer<'_>>) {
+        let trainer = match (self.belief.as_mut(), self.belief_opt.as_mut()) {
+            (Some(model), Some(opt)) => Some(BeliefTrainer {
+                model,
+                opt,
+                grad_clip: self.cfg.belief_grad_clip,
+            }),
+            _ => None,
+        };
+        (&mut self.ddpg, trainer)
     }
 
     /// Writes every network and optimizer into the existing directory `dir`, each file

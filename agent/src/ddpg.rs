@@ -109,12 +109,20 @@ impl Ddpg {
                 cfg.adam_eps,
             )
         };
-        let mut pairs = target_pairs(&actor_target_vs, &actor_vs);
-        pairs.extend(target_pairs(&critic_target_vs, &critic_vs));
+        let (actor_opt, critic_opt) = (
+            adam(&actor_vs, cfg.actor_lr),
+            adam(&critic_vs, cfg.critic_lr),
+        );
+        // Each target in one buffer too, in the same name order as its source's, so that
+        // Eq. 12 is one op per network.
+        let target_pairs = vec![
+            target_pair(&actor_target_vs, &actor_opt)?,
+            target_pair(&critic_target_vs, &critic_opt)?,
+        ];
         Ok(Ddpg {
-            target_pairs: pairs,
-            actor_opt: adam(&actor_vs, cfg.actor_lr),
-            critic_opt: adam(&critic_vs, cfg.critic_lr),
+            target_pairs,
+            actor_opt,
+            critic_opt,
             actor_vs,
             critic_vs,
             actor_target_vs,
@@ -203,7 +211,7 @@ impl Ddpg {
     }
 }
 
-/// θ' ← σ θ + (1 − σ) θ', variable by variable, outside the autograd graph.
+/// θ' ← σ θ + (1 − σ) θ' for each (target, source) pair, outside the autograd graph.
 pub fn soft_update(pairs: &[(Tensor, Tensor)], sigma: f64) {
     tch::no_grad(|| {
         for (target, source) in pairs {
@@ -212,56 +220,115 @@ pub fn soft_update(pairs: &[(Tensor, Tensor)], sigma: f64) {
     });
 }
 
-/// Each variable of `target` beside its namesake in `source`, made once: the tensors share
-/// the var stores' storage, so they follow every update and every load.
-pub fn target_pairs(target: &nn::VarStore, source: &nn::VarStore) -> Vec<(Tensor, Tensor)> {
-    let src = source.variables();
-    let mut pairs: Vec<(String, Tensor, Tensor)> = target
-        .variables()
-        .into_iter()
-        .map(|(name, t)| {
-            let s = src[&name].shallow_clone();
-            (name, t, s)
-        })
-        .collect();
-    pairs.sort_by(|a, b| a.0.cmp(&b.0));
-    pairs.into_iter().map(|(_, t, s)| (t, s)).collect()
+/// The target's parameters moved into one buffer, beside its source's buffer: the two hold
+/// the same names in the same order, so element k of one is element k of the other.
+fn target_pair(target: &nn::VarStore, source: &Adam) -> Result<(Tensor, Tensor)> {
+    let params = named_parameters(target);
+    let names = |p: &[(String, Tensor)]| {
+        p.iter()
+            .map(|(n, t)| (n.clone(), t.size()))
+            .collect::<Vec<_>>()
+    };
+    if names(&params) != names(source.parameters()) {
+        anyhow::bail!("a target network's variables differ from its source's");
+    }
+    Ok((
+        crate::optim::flatten(&params),
+        source.flat().shallow_clone(),
+    ))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
+    /// The `tuned` preset's DDPG with the belief off, torch seeded with `seed`.
+    fn tuned_without_belief(seed: i64) -> (AgentConfig, Ddpg) {
+        tch::manual_seed(seed);
+        let mut cfg = AgentConfig::tuned();
+        cfg.belief = false;
+        let ddpg = Ddpg::new(&cfg, Device::Cpu).unwrap();
+        (cfg, ddpg)
+    }
+
     #[test]
     fn soft_update_is_eq_12() {
-        let mk = |v: f32| {
-            let vs = nn::VarStore::new(Device::Cpu);
-            let _ = vs.root().var_copy("w", &Tensor::from_slice(&[v, 2.0 * v]));
-            vs
-        };
-        let target = mk(1.0);
-        let source = mk(3.0);
-        let pairs = target_pairs(&target, &source);
+        let target = Tensor::from_slice(&[1.0f32, 2.0]);
+        let source = Tensor::from_slice(&[3.0f32, 6.0]);
+        let pairs = [(target.shallow_clone(), source.shallow_clone())];
         soft_update(&pairs, 0.25);
         // 0.25·3 + 0.75·1 = 1.5; 0.25·6 + 0.75·2 = 3.
-        let w = Vec::<f32>::try_from(&target.variables()["w"]).unwrap();
-        assert_eq!(w, vec![1.5, 3.0]);
+        assert_eq!(Vec::<f32>::try_from(&target).unwrap(), vec![1.5, 3.0]);
         soft_update(&pairs, 1.0);
-        let w = Vec::<f32>::try_from(&target.variables()["w"]).unwrap();
-        assert_eq!(w, vec![3.0, 6.0]);
-        // The source is untouched and the target needs no gradient graph.
-        assert_eq!(
-            Vec::<f32>::try_from(&source.variables()["w"]).unwrap(),
-            vec![3.0, 6.0]
+        assert_eq!(Vec::<f32>::try_from(&target).unwrap(), vec![3.0, 6.0]);
+        // The source is untouched.
+        assert_eq!(Vec::<f32>::try_from(&source).unwrap(), vec![3.0, 6.0]);
+    }
+
+    /// The networks' variables live in their buffers: an update through the buffers moves
+    /// what the networks compute, a target starts equal to its source and follows it by
+    /// Eq. 12, and a checkpoint round trip keeps the link.
+    #[test]
+    fn the_networks_live_in_their_buffers_across_updates_and_checkpoints() {
+        let (cfg, mut ddpg) = tuned_without_belief(4);
+        let in_buffer = |vs: &nn::VarStore, flat: &Tensor| {
+            let parts: Vec<Tensor> = named_parameters(vs)
+                .iter()
+                .map(|(_, p)| p.reshape([-1]))
+                .collect();
+            Tensor::cat(&parts, 0).equal(flat)
+        };
+        let check = |d: &Ddpg| {
+            assert!(in_buffer(&d.actor_vs, d.actor_opt.flat()));
+            assert!(in_buffer(&d.critic_vs, d.critic_opt.flat()));
+            assert!(in_buffer(&d.actor_target_vs, &d.target_pairs[0].0));
+            assert!(in_buffer(&d.critic_target_vs, &d.target_pairs[1].0));
+        };
+        check(&ddpg);
+        assert!(
+            ddpg.target_pairs[0].0.equal(ddpg.actor_opt.flat()),
+            "targets start as copies"
         );
+        let b = 32;
+        let state = Tensor::rand([b, cfg.ddpg_state_dim()], (Kind::Float, Device::Cpu));
+        let batch = Transitions {
+            state: state.shallow_clone(),
+            action: Tensor::rand([b, 2], (Kind::Float, Device::Cpu)) * 2.0 - 1.0,
+            reward: Tensor::ones([b, 1], (Kind::Float, Device::Cpu)),
+            next_state: state.shallow_clone(),
+            terminated: Tensor::zeros([b, 1], (Kind::Float, Device::Cpu)),
+        };
+        let mu = ddpg.act(&state);
+        let target_before = ddpg.target_pairs[0].0.copy();
+        ddpg.update(&batch);
+        check(&ddpg);
+        assert!(!ddpg.act(&state).equal(&mu), "the update moved the actor");
+        let expected = &target_before + (ddpg.actor_opt.flat() - &target_before) * cfg.soft_update;
+        let err = (&ddpg.target_pairs[0].0 - expected)
+            .abs()
+            .max()
+            .double_value(&[]);
+        assert!(err < 1e-6, "Eq. 12 on the buffers: {err}");
+
+        let dir = std::env::temp_dir().join(format!("explorer-ddpg-flat-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("actor.safetensors");
+        ddpg.actor_vs.save(&path).unwrap();
+        let mut back = Ddpg::new(&cfg, Device::Cpu).unwrap();
+        back.actor_vs.load(&path).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+        check(&back);
+        assert!(
+            back.act(&state).equal(&ddpg.act(&state)),
+            "the loaded actor acts the same"
+        );
+        back.update(&batch);
+        check(&back);
     }
 
     #[test]
     fn an_update_moves_q_towards_the_td_target_and_targets_lag() {
-        tch::manual_seed(3);
-        let mut cfg = AgentConfig::tuned();
-        cfg.belief = false;
-        let mut ddpg = Ddpg::new(&cfg, Device::Cpu).unwrap();
+        let (cfg, mut ddpg) = tuned_without_belief(3);
         let b = 64;
         let state = Tensor::rand([b, cfg.ddpg_state_dim()], (Kind::Float, Device::Cpu));
         let batch = Transitions {

@@ -70,10 +70,13 @@ impl ReplayBuffer {
             .push(&[&t.state, &t.action, &t.reward, &t.next_state, &t.terminated]);
     }
 
-    /// `batch` transitions drawn uniformly with replacement (torch's generator).
-    pub fn sample(&self, batch: usize) -> Transitions {
-        let [state, action, reward, next_state, terminated]: [Tensor; 5] =
-            self.ring.sample(batch).try_into().expect("five columns");
+    /// `batch` transitions drawn uniformly with replacement by `rng`.
+    pub fn sample(&self, batch: usize, rng: &mut impl rand::Rng) -> Transitions {
+        let [state, action, reward, next_state, terminated]: [Tensor; 5] = self
+            .ring
+            .sample(batch, rng)
+            .try_into()
+            .expect("five columns");
         Transitions {
             state,
             action,

@@ -2,12 +2,14 @@
 //! replay of transitions and the belief's stored sequence windows). Each column is one tensor
 //! whose ring dimension (0, or 1 for LSTM states `[layers, N, hidden]`) holds the entries; a
 //! ring index overwrites the oldest entry when full, and a batch is drawn uniformly with
-//! replacement with torch's generator (seed it with `tch::manual_seed`).
+//! replacement by the caller's generator (a Rust one, not torch's: the learner's threads then
+//! never share a stream, docs/agent.md Sec. 3).
 
 use std::collections::HashMap;
 
 use anyhow::{anyhow, Result};
-use tch::{Device, Kind, Tensor};
+use rand::Rng;
+use tch::{Device, Tensor};
 
 /// One column: its name in a checkpoint, its tensor and the dimension that indexes entries.
 #[derive(Debug)]
@@ -96,11 +98,11 @@ impl TensorRing {
         self.len = (self.len + k).min(self.capacity);
     }
 
-    /// `batch` entries drawn uniformly with replacement: one tensor per column.
-    pub fn sample(&self, batch: usize) -> Vec<Tensor> {
+    /// `batch` entries drawn uniformly with replacement by `rng`: one tensor per column.
+    pub fn sample(&self, batch: usize, rng: &mut impl Rng) -> Vec<Tensor> {
         assert!(self.len > 0, "sample from an empty {} memory", self.prefix);
-        let idx = Tensor::randint(self.len, [batch as i64], (Kind::Int64, Device::Cpu))
-            .to_device(self.device());
+        let idx: Vec<i64> = (0..batch).map(|_| rng.random_range(0..self.len)).collect();
+        let idx = Tensor::from_slice(&idx).to_device(self.device());
         self.columns
             .iter()
             .map(|c| c.data.index_select(c.dim, &idx))
@@ -142,6 +144,7 @@ impl TensorRing {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use tch::Kind;
 
     fn ring(capacity: i64) -> TensorRing {
         TensorRing::new(
@@ -175,8 +178,8 @@ mod tests {
         // Entry 4 overwrote entry 1 in slot 0.
         let a = Vec::<f32>::try_from(r.column(0).select(1, 0)).unwrap();
         assert_eq!(a, [4.0, 2.0, 3.0]);
-        tch::manual_seed(1);
-        let batch = r.sample(16);
+        let mut rng = rand_pcg::Pcg64Mcg::new(1);
+        let batch = r.sample(16, &mut rng);
         assert_eq!(batch[0].size(), [16, 2]);
         assert_eq!(batch[1].size(), [3, 16, 4]);
         let drawn = Vec::<f32>::try_from(batch[0].select(1, 0)).unwrap();

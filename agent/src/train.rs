@@ -1,6 +1,7 @@
 //! `explorer-agent train`: collect experience from many parallel server episodes (one
-//! StepBatch per cycle, gradient updates overlapping the server's step), learn the belief
-//! model and DDPG, and write metrics and resumable checkpoints.
+//! StepBatch per cycle, the DDPG updates overlapping the server's step, the ELBO updates on a
+//! thread of their own), learn the belief model and DDPG, and write metrics and resumable
+//! checkpoints.
 
 use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
@@ -10,18 +11,22 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use tch::{Device, Kind, Tensor};
+use tch::{Device, Tensor};
 
 use crate::agent::Agent;
-use crate::belief::{BeliefFilter, Percept, SequenceMemory, SequenceRecorder};
+use crate::belief::{BeliefFilter, BeliefModel, Percept, SequenceMemory, SequenceRecorder};
 use crate::checkpoint::{commit_checkpoint, resolve_checkpoint, write_atomic, write_text_atomic};
 use crate::config::{AgentConfig, ACTION_DIM};
+use crate::ddpg::Ddpg;
 use crate::env::{connect, train_seed, BatchEnv, EpisodeSpec, Sensed};
 use crate::metrics::{read_jsonl, truncate_jsonl, EpisodeRecord, EpisodeTracker, JsonlWriter};
 use crate::noise::NoiseSchedule;
 use crate::replay::{ReplayBuffer, Transitions};
 use crate::selection::{Selector, Validation};
 use explorer_model::{Outcome, SACRIFICE_REWARD};
+use rand::{Rng, SeedableRng};
+use rand_distr::{Distribution, StandardNormal};
+use rand_pcg::Pcg64Mcg;
 
 /// Validated settings of a training run.
 #[derive(Debug, Clone)]
@@ -174,13 +179,98 @@ struct Learner {
     memory: Option<SequenceMemory>,
     noise: NoiseSchedule,
     progress: Progress,
+    /// Each part's own generator, so that no two threads draw from one stream and a run is
+    /// reproducible from its seed (torch's generator is left to the ELBO updates alone).
+    rngs: LearnerRngs,
+    /// The thread the ELBO updates run on, kept for the whole run: a thread made per cycle
+    /// cost more than it saved (MKL and the allocator set up each one anew).
+    pool: rayon::ThreadPool,
+}
+
+/// The ELBO's thread, with the caller's torch intra-op thread count.
+fn learner_threads() -> Result<rayon::ThreadPool> {
+    let torch_threads = tch::get_num_threads();
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .thread_name(|_| "elbo".into())
+        .start_handler(move |_| tch::set_num_threads(torch_threads))
+        .build()
+        .context("start the ELBO's thread")
+}
+
+/// The acting thread's copy of the belief model: the learner's as it was at the start of the
+/// cycle (docs/agent.md Sec. 3, "The ELBO on a thread of its own").
+struct ActingBelief {
+    model: Option<BeliefModel>,
+    /// The learner's ELBO updates when the copy was made (`None` before the first copy).
+    copied_at: Option<u64>,
+}
+
+impl ActingBelief {
+    fn new(learner: &Learner) -> Result<ActingBelief> {
+        let agent = &learner.agent;
+        let mut a = ActingBelief {
+            model: agent
+                .belief
+                .as_ref()
+                .map(|_| BeliefModel::new(&agent.cfg, Device::Cpu)),
+            copied_at: None,
+        };
+        a.refresh(learner)?;
+        Ok(a)
+    }
+
+    fn model(&self) -> Option<&BeliefModel> {
+        self.model.as_ref()
+    }
+
+    fn copy(&mut self, agent: &Agent, updates: u64) -> Result<()> {
+        if let (Some(copy), Some(model)) = (self.model.as_mut(), agent.belief.as_ref()) {
+            copy.vs
+                .copy(&model.vs)
+                .context("copy the belief model for acting")?;
+        }
+        self.copied_at = Some(updates);
+        Ok(())
+    }
+
+    /// Copies the learner's belief model again where an ELBO update changed it since.
+    fn refresh(&mut self, learner: &Learner) -> Result<()> {
+        let updates = learner.progress.belief_updates;
+        if self.copied_at != Some(updates) {
+            self.copy(&learner.agent, updates)?;
+        }
+        Ok(())
+    }
+}
+
+/// The generators of a cycle's three parts.
+#[derive(Debug)]
+struct LearnerRngs {
+    /// Acting's: warm-up actions and exploration noise.
+    act: Pcg64Mcg,
+    /// DDPG's: which transitions a batch replays.
+    ddpg: Pcg64Mcg,
+    /// The ELBO thread's: which windows a batch replays.
+    belief: Pcg64Mcg,
+}
+
+impl LearnerRngs {
+    fn new(seed: u64) -> LearnerRngs {
+        let rng = |k: u64| Pcg64Mcg::seed_from_u64(seed ^ k.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        LearnerRngs {
+            act: rng(1),
+            ddpg: rng(2),
+            belief: rng(3),
+        }
+    }
 }
 
 const MODEL_STATE: &str = "memory.safetensors";
 const PROGRESS: &str = "progress.json";
 
 impl Learner {
-    fn new(agent: Agent) -> Learner {
+    fn new(agent: Agent) -> Result<Learner> {
         let cfg = &agent.cfg;
         let replay = ReplayBuffer::new(
             cfg.replay_capacity,
@@ -203,13 +293,15 @@ impl Learner {
             end: cfg.noise_end,
             decay_steps: cfg.noise_decay_steps,
         };
-        Learner {
+        Ok(Learner {
             agent,
             replay,
             memory,
             noise,
             progress: Progress::default(),
-        }
+            rngs: LearnerRngs::new(0),
+            pool: learner_threads()?,
+        })
     }
 
     fn save(&self, run_dir: &Path) -> Result<PathBuf> {
@@ -232,7 +324,7 @@ impl Learner {
 
     fn load(dir: &Path) -> Result<Learner> {
         let agent = Agent::load(dir, Device::Cpu)?;
-        let mut l = Learner::new(agent);
+        let mut l = Learner::new(agent)?;
         let p = dir.join(PROGRESS);
         l.progress = serde_json::from_str(
             &fs::read_to_string(&p).with_context(|| format!("read {}", p.display()))?,
@@ -271,72 +363,143 @@ impl Learner {
     }
 
     /// The actions for `states`: uniform during the warm-up, μ(S) + N(0, σ²) after, clipped.
-    fn actions(&self, states: &Tensor) -> Tensor {
+    /// The randomness is drawn by acting's own generator.
+    fn actions(&mut self, states: &Tensor) -> Tensor {
         let n = states.size()[0];
+        let count = (n * ACTION_DIM) as usize;
+        let rng = &mut self.rngs.act;
         if (self.progress.env_steps as usize) < self.agent.cfg.learning_starts {
-            return Tensor::rand([n, ACTION_DIM], (Kind::Float, Device::Cpu)) * 2.0 - 1.0;
+            let u: Vec<f32> = (0..count).map(|_| rng.random_range(-1.0..1.0)).collect();
+            return Tensor::from_slice(&u).view([n, ACTION_DIM]);
         }
         let sigma = self.noise.sigma(self.progress.env_steps);
         let mu = self.agent.ddpg.act(states);
-        (&mu + mu.randn_like() * sigma).clamp(-1.0, 1.0)
+        let e: Vec<f32> = (0..count).map(|_| StandardNormal.sample(rng)).collect();
+        (&mu + Tensor::from_slice(&e).view([n, ACTION_DIM]) * sigma).clamp(-1.0, 1.0)
     }
 
-    /// Pays the updates owed for `new_steps` more transitions.
-    fn learn(&mut self, new_steps: usize, losses: &mut LossMeans) {
-        let cfg = self.agent.cfg.clone();
-        if self.replay.len() >= cfg.learning_starts.max(cfg.batch_size) {
+    /// Pays the updates owed for `new_steps` more transitions, then runs `meanwhile` (the
+    /// rest of the cycle: the server's step and the filter's, which read neither DDPG nor the
+    /// learner's belief model). The ELBO updates run on the learner's own thread meanwhile;
+    /// the DDPG updates run on this one first, as they did before that thread existed, so a
+    /// cycle without ELBO updates (all of them after the freeze) hands nothing over. Where
+    /// DDPG imagines transitions with the belief model (`imagined_fraction` > 0), its updates
+    /// wait for the ELBO's.
+    fn learn_while<T>(
+        &mut self,
+        new_steps: usize,
+        losses: &mut LossMeans,
+        meanwhile: impl FnOnce() -> T,
+    ) -> T {
+        let cfg = &self.agent.cfg;
+        let (batch_size, belief_batch) = (cfg.batch_size, cfg.belief_batch);
+        let imagined = (batch_size as f64 * cfg.imagined_fraction).round() as i64;
+        let mut ddpg_n = 0;
+        if self.replay.len() >= cfg.learning_starts.max(batch_size) {
             self.progress.update_debt += new_steps as f64 * cfg.updates_per_step;
-            while self.progress.update_debt >= 1.0 {
-                let batch = self.ddpg_batch(&cfg);
-                let l = self.agent.ddpg.update(&batch);
-                losses.critic.push(l.critic);
-                losses.actor.push(l.actor);
-                self.progress.updates += 1;
-                self.progress.update_debt -= 1.0;
+            ddpg_n = self.progress.update_debt.floor() as u64;
+            self.progress.update_debt -= ddpg_n as f64;
+        }
+        let mut belief_n = 0;
+        if let Some(m) = &self.memory {
+            if m.len() * m.window() >= cfg.belief_learning_starts {
+                self.progress.belief_debt += new_steps as f64 / cfg.belief_update_every as f64;
+                belief_n = self.progress.belief_debt.floor() as u64;
+                self.progress.belief_debt -= belief_n as f64;
             }
         }
-        let Some(memory) = &self.memory else {
-            return;
-        };
-        if memory.len() * memory.window() >= cfg.belief_learning_starts {
-            self.progress.belief_debt += new_steps as f64 / cfg.belief_update_every as f64;
-            while self.progress.belief_debt >= 1.0 {
-                let batch = memory.sample(cfg.belief_batch);
-                if let Some(t) = self.agent.belief_update(&batch) {
-                    losses.elbo.push(t.elbo.double_value(&[]));
-                    losses.kl.push(t.kl);
+        let sigma = self.noise.sigma(self.progress.env_steps);
+        let Learner {
+            agent,
+            replay,
+            memory,
+            rngs,
+            progress,
+            pool,
+            ..
+        } = self;
+        let (ddpg, mut trainer) = agent.split_mut();
+        let imagine = imagined > 0 && trainer.is_some();
+        let (mut ddpg_losses, mut elbo_terms) = (Vec::new(), Vec::new());
+        let out = pool.in_place_scope(|scope| {
+            // The job gets `&mut`s: a tensor is `Send` but not `Sync`.
+            if let (Some(t), Some(m)) = (trainer.as_mut(), memory.as_mut()) {
+                if belief_n > 0 {
+                    let (rng, terms) = (&mut rngs.belief, &mut elbo_terms);
+                    scope.spawn(move |_| {
+                        for _ in 0..belief_n {
+                            let e = t.update(&m.sample(belief_batch, rng));
+                            terms.push((e.elbo.double_value(&[]), e.kl));
+                        }
+                    });
                 }
-                self.progress.belief_updates += 1;
-                self.progress.belief_debt -= 1.0;
+            }
+            if !imagine {
+                for _ in 0..ddpg_n {
+                    ddpg_losses.push(ddpg.update(&replay.sample(batch_size, &mut rngs.ddpg)));
+                }
+            }
+            meanwhile()
+        });
+        if imagine {
+            let model = trainer.as_ref().map(|t| t.model());
+            for _ in 0..ddpg_n {
+                let b = imagined_batch(
+                    ddpg,
+                    model,
+                    replay,
+                    &mut rngs.ddpg,
+                    batch_size,
+                    imagined,
+                    sigma,
+                );
+                ddpg_losses.push(ddpg.update(&b));
             }
         }
+        for l in &ddpg_losses {
+            losses.critic.push(l.critic);
+            losses.actor.push(l.actor);
+        }
+        for &(elbo, kl) in &elbo_terms {
+            losses.elbo.push(elbo);
+            losses.kl.push(kl);
+        }
+        progress.updates += ddpg_n;
+        progress.belief_updates += belief_n;
+        out
     }
+}
 
-    /// A replay batch, with `imagined_fraction` of it replaced by one-step rollouts of the
-    /// learned generative model from replayed latent states.
-    fn ddpg_batch(&self, cfg: &AgentConfig) -> Transitions {
-        let b = self.replay.sample(cfg.batch_size);
-        let k = (cfg.batch_size as f64 * cfg.imagined_fraction).round() as i64;
-        let Some(model) = self.agent.belief.as_ref().filter(|_| k > 0) else {
-            return b;
-        };
-        tch::no_grad(|| {
-            let s = b.state.narrow(0, 0, k);
-            let sigma = self.noise.sigma(self.progress.env_steps);
-            let mu = self.agent.ddpg.act(&s);
-            let a = (&mu + mu.randn_like() * sigma).clamp(-1.0, 1.0);
-            let s2 = model.transition(&s, &a).mean;
-            let r = model.reward(&s2).mean;
-            let real = |t: &Tensor| t.narrow(0, k, cfg.batch_size as i64 - k);
-            Transitions {
-                state: Tensor::cat(&[&s, &real(&b.state)], 0),
-                action: Tensor::cat(&[&a, &real(&b.action)], 0),
-                reward: Tensor::cat(&[&r, &real(&b.reward)], 0),
-                next_state: Tensor::cat(&[&s2, &real(&b.next_state)], 0),
-                terminated: Tensor::cat(&[&r.zeros_like(), &real(&b.terminated)], 0),
-            }
-        })
-    }
+/// A replay batch with its first `k` rows replaced by one-step rollouts of the learned
+/// generative `model` from the replayed latent states (torch's generator draws their noise).
+fn imagined_batch(
+    ddpg: &Ddpg,
+    model: Option<&BeliefModel>,
+    replay: &ReplayBuffer,
+    rng: &mut Pcg64Mcg,
+    batch_size: usize,
+    k: i64,
+    sigma: f64,
+) -> Transitions {
+    let b = replay.sample(batch_size, rng);
+    let Some(model) = model.filter(|_| k > 0) else {
+        return b;
+    };
+    tch::no_grad(|| {
+        let s = b.state.narrow(0, 0, k);
+        let mu = ddpg.act(&s);
+        let a = (&mu + mu.randn_like() * sigma).clamp(-1.0, 1.0);
+        let s2 = model.transition(&s, &a).mean;
+        let r = model.reward(&s2).mean;
+        let real = |t: &Tensor| t.narrow(0, k, batch_size as i64 - k);
+        Transitions {
+            state: Tensor::cat(&[&s, &real(&b.state)], 0),
+            action: Tensor::cat(&[&a, &real(&b.action)], 0),
+            reward: Tensor::cat(&[&r, &real(&b.reward)], 0),
+            next_state: Tensor::cat(&[&s2, &real(&b.next_state)], 0),
+            terminated: Tensor::cat(&[&r.zeros_like(), &real(&b.terminated)], 0),
+        }
+    })
 }
 
 #[derive(Debug, Default)]
@@ -376,7 +539,7 @@ pub fn train(s: &TrainSettings, stop: Arc<AtomicBool>) -> Result<TrainSummary> {
         .build()?;
     let mut learner = if s.resume {
         let dir = resolve_checkpoint(&s.run_dir)?;
-        let l = Learner::load(&dir)?;
+        let mut l = Learner::load(&dir)?;
         truncate_jsonl(
             &s.run_dir.join("episodes.jsonl"),
             l.progress.episodes_finished as usize,
@@ -385,12 +548,16 @@ pub fn train(s: &TrainSettings, stop: Arc<AtomicBool>) -> Result<TrainSummary> {
             &s.run_dir.join("progress.jsonl"),
             l.progress.progress_lines as usize,
         )?;
-        // Continue torch's stream somewhere new rather than replaying the first run's noise.
-        tch::manual_seed((s.seed ^ l.progress.env_steps.wrapping_mul(0x9E37_79B9)) as i64);
+        // Continue the streams somewhere new rather than replaying the first run's noise.
+        let seed = s.seed ^ l.progress.env_steps.wrapping_mul(0x9E37_79B9);
+        tch::manual_seed(seed as i64);
+        l.rngs = LearnerRngs::new(seed);
         l
     } else {
         tch::manual_seed(s.seed as i64);
-        Learner::new(Agent::new(s.cfg.clone(), Device::Cpu)?)
+        let mut l = Learner::new(Agent::new(s.cfg.clone(), Device::Cpu)?)?;
+        l.rngs = LearnerRngs::new(s.seed);
+        l
     };
     let cfg = learner.agent.cfg.clone();
     let mut episodes_out = JsonlWriter::append(&s.run_dir.join("episodes.jsonl"))?;
@@ -441,12 +608,15 @@ pub fn train(s: &TrainSettings, stop: Arc<AtomicBool>) -> Result<TrainSummary> {
         .zip(&first_seeds)
         .map(|(f, &seed)| EpisodeTracker::new(env.step_limit, seed, f))
         .collect();
-    let mut filter = BeliefFilter::new(&cfg, learner.agent.belief.as_ref(), n);
+    // The filter reads its own copy of the belief model, refreshed between cycles, since the
+    // learner's may be in an ELBO update on another thread while the filter runs.
+    let mut acting = ActingBelief::new(&learner)?;
+    let mut filter = BeliefFilter::new(&cfg, acting.model(), n);
     let mut recorder = SequenceRecorder::new(n, cfg.bptt_window);
     let all: Vec<usize> = (0..n).collect();
     let mut states = {
-        let rec = learner.memory.as_mut().map(|m| (&mut recorder, m));
-        filter.observe(learner.agent.belief.as_ref(), &all, &percepts(&first), rec)?
+        let rec = learner.memory.is_some().then_some(&mut recorder);
+        filter.observe(acting.model(), &all, &percepts(&first), rec)?
     };
 
     let base = learner.progress.clone();
@@ -476,27 +646,25 @@ pub fn train(s: &TrainSettings, stop: Arc<AtomicBool>) -> Result<TrainSummary> {
             break;
         }
 
+        acting.refresh(&learner)?;
         let actions = learner.actions(&states);
         let sent = actions_of(&actions)?;
         let pending = {
             let _guard = rt.enter();
             env.start_step(&all, &sent)
         };
-        // The server steps while we learn from what is already stored.
-        learner.learn(n, &mut losses);
-        let results = rt.block_on(env.finish_step(pending))?;
-        for (slot, a) in sent.iter().enumerate() {
-            filter.set_action(slot, [a[0] as f32, a[1] as f32]);
-        }
-        let mut next = {
-            let rec = learner.memory.as_mut().map(|m| (&mut recorder, m));
-            filter.observe(
-                learner.agent.belief.as_ref(),
-                &all,
-                &percepts(&results),
-                rec,
-            )?
-        };
+        // The server steps, and the filter takes its results, while the learner's threads
+        // learn from what is already stored.
+        let recording = learner.memory.is_some();
+        let (results, mut next) = learner.learn_while(n, &mut losses, || -> Result<_> {
+            let results = rt.block_on(env.finish_step(pending))?;
+            for (slot, a) in sent.iter().enumerate() {
+                filter.set_action(slot, [a[0] as f32, a[1] as f32]);
+            }
+            let rec = recording.then_some(&mut recorder);
+            let next = filter.observe(acting.model(), &all, &percepts(&results), rec)?;
+            Ok((results, next))
+        })?;
         let rewards: Vec<f32> = results
             .iter()
             .enumerate()
@@ -533,9 +701,7 @@ pub fn train(s: &TrainSettings, stop: Arc<AtomicBool>) -> Result<TrainSummary> {
                 }
                 recent.push_back(rec);
                 learner.progress.episodes_finished += 1;
-                if let Some(m) = learner.memory.as_mut() {
-                    recorder.flush(m, slot);
-                }
+                recorder.flush(slot);
                 ended.push(slot);
             }
         }
@@ -548,15 +714,13 @@ pub fn train(s: &TrainSettings, stop: Arc<AtomicBool>) -> Result<TrainSummary> {
             for ((&slot, f), &seed) in ended.iter().zip(&fresh).zip(&seeds) {
                 trackers[slot] = EpisodeTracker::new(env.step_limit, seed, f);
             }
-            let rec = learner.memory.as_mut().map(|m| (&mut recorder, m));
-            let rows = filter.observe(
-                learner.agent.belief.as_ref(),
-                &ended,
-                &percepts(&fresh),
-                rec,
-            )?;
+            let rec = learner.memory.is_some().then_some(&mut recorder);
+            let rows = filter.observe(acting.model(), &ended, &percepts(&fresh), rec)?;
             let idx = Tensor::from_slice(&ended.iter().map(|&e| e as i64).collect::<Vec<_>>());
             let _ = next.index_copy_(0, &idx, &rows);
+        }
+        if let Some(m) = learner.memory.as_mut() {
+            recorder.drain_into(m);
         }
         states = next;
 
@@ -752,6 +916,7 @@ pub fn stop_on_ctrl_c(stop: Arc<AtomicBool>) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use tch::Kind;
 
     fn transitions(cfg: &AgentConfig, n: i64) -> Transitions {
         let f = (Kind::Float, Device::Cpu);
@@ -770,6 +935,131 @@ mod tests {
             .iter()
             .map(Tensor::copy)
             .collect()
+    }
+
+    fn small_config() -> AgentConfig {
+        AgentConfig {
+            time_scales: None,
+            lstm_hidden: 8,
+            generative_hidden: 16,
+            actor_hidden: 16,
+            critic_hidden: 16,
+            replay_capacity: 256,
+            batch_size: 4,
+            learning_starts: 0,
+            belief_learning_starts: 0,
+            ..AgentConfig::tuned()
+        }
+    }
+
+    /// `count` finished windows of synthetic steps in `l`'s sequence memory.
+    fn record_windows(l: &mut Learner, count: usize) {
+        let cfg = l.agent.cfg.clone();
+        let mut rec = SequenceRecorder::new(1, cfg.bptt_window);
+        let f = (Kind::Float, Device::Cpu);
+        for t in 0..count * cfg.bptt_window {
+            let obs: Vec<f32> = (0..9).map(|k| ((t * 9 + k) as f32 * 0.37).sin()).collect();
+            rec.record(
+                0,
+                t,
+                (&obs, (t % 2) as f32, [0.5, -0.5], -0.1),
+                || {
+                    let z = Tensor::zeros([cfg.lstm_layers, cfg.lstm_hidden], f);
+                    (z.shallow_clone(), z.copy())
+                },
+                || {
+                    let z = Tensor::zeros([cfg.latent_dim], f);
+                    (z.shallow_clone(), z.copy())
+                },
+            );
+        }
+        rec.drain_into(l.memory.as_mut().unwrap());
+    }
+
+    fn named(vs: &tch::nn::VarStore) -> Vec<(String, Tensor)> {
+        crate::optim::named_parameters(vs)
+    }
+
+    #[test]
+    fn learning_beside_the_caller_pays_what_is_owed_and_ddpg_matches_a_sequential_run() {
+        let cfg = AgentConfig {
+            updates_per_step: 0.5,
+            belief_update_every: 8,
+            ..small_config()
+        };
+        let mut l = Learner::new(Agent::new(cfg.clone(), Device::Cpu).unwrap()).unwrap();
+        l.replay.push(&transitions(&cfg, 64));
+        record_windows(&mut l, 4);
+        // The reference: a copy of the same agent, updated by one thread in sequence with a
+        // generator seeded as the learner's DDPG thread's.
+        let dir =
+            std::env::temp_dir().join(format!("explorer-agent-threads-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        fs::create_dir_all(&dir).unwrap();
+        l.agent.save(&dir).unwrap();
+        let mut reference = Agent::load(&dir, Device::Cpu).unwrap();
+        fs::remove_dir_all(&dir).unwrap();
+        l.rngs = LearnerRngs::new(5);
+        let mut rng = LearnerRngs::new(5).ddpg;
+        let before = belief_parameters(&l);
+
+        let caller = std::thread::current().id();
+        let mut losses = LossMeans::default();
+        let ran_on = l.learn_while(32, &mut losses, || std::thread::current().id());
+        assert_eq!(ran_on, caller, "`meanwhile` runs on the caller's thread");
+        assert_eq!((l.progress.updates, l.progress.belief_updates), (16, 4));
+        assert_eq!((losses.critic.len(), losses.elbo.len()), (16, 4));
+        assert!(
+            before
+                .iter()
+                .zip(belief_parameters(&l))
+                .any(|(a, b)| !a.equal(&b)),
+            "the ELBO updates moved the belief model"
+        );
+
+        for _ in 0..16 {
+            reference
+                .ddpg
+                .update(&l.replay.sample(cfg.batch_size, &mut rng));
+        }
+        for (vs, reference_vs) in [
+            (&l.agent.ddpg.actor_vs, &reference.ddpg.actor_vs),
+            (&l.agent.ddpg.critic_vs, &reference.ddpg.critic_vs),
+            (
+                &l.agent.ddpg.critic_target_vs,
+                &reference.ddpg.critic_target_vs,
+            ),
+        ] {
+            for ((name, a), (_, b)) in named(vs).iter().zip(named(reference_vs)) {
+                assert!(a.equal(&b), "{name} differs from the sequential updates");
+            }
+        }
+    }
+
+    #[test]
+    fn the_acting_copy_of_the_belief_follows_the_learner_only_between_cycles() {
+        let cfg = AgentConfig {
+            belief_update_every: 8,
+            ..small_config()
+        };
+        let mut l = Learner::new(Agent::new(cfg, Device::Cpu).unwrap()).unwrap();
+        record_windows(&mut l, 4);
+        let mut acting = ActingBelief::new(&l).unwrap();
+        let same = |acting: &ActingBelief, l: &Learner| {
+            let learner = named(&l.agent.belief.as_ref().unwrap().vs);
+            let copy = named(&acting.model().unwrap().vs);
+            learner.iter().zip(&copy).all(|((_, a), (_, b))| a.equal(b))
+        };
+        assert!(same(&acting, &l), "a new copy is the learner's model");
+        l.learn_while(16, &mut LossMeans::default(), || ());
+        assert_eq!(l.progress.belief_updates, 2);
+        assert!(
+            !same(&acting, &l),
+            "an ELBO update leaves the copy as it was"
+        );
+        acting.refresh(&l).unwrap();
+        assert!(same(&acting, &l), "and the next cycle's refresh catches up");
+        assert_eq!(acting.copied_at, Some(2));
     }
 
     #[test]
@@ -809,19 +1099,10 @@ mod tests {
     fn freezing_the_belief_empties_the_replay_and_ends_elbo_updates_for_good() {
         tch::manual_seed(11);
         let cfg = AgentConfig {
-            time_scales: None,
-            lstm_hidden: 8,
-            generative_hidden: 16,
-            actor_hidden: 16,
-            critic_hidden: 16,
-            replay_capacity: 256,
-            batch_size: 4,
-            learning_starts: 0,
-            belief_learning_starts: 0,
             belief_freeze_steps: Some(40),
-            ..AgentConfig::tuned()
+            ..small_config()
         };
-        let mut l = Learner::new(Agent::new(cfg.clone(), Device::Cpu).unwrap());
+        let mut l = Learner::new(Agent::new(cfg.clone(), Device::Cpu).unwrap()).unwrap();
         l.replay.push(&transitions(&cfg, 16));
         l.count_steps(16);
         assert_eq!((l.replay.len(), l.progress.belief_frozen), (16, false));
@@ -841,7 +1122,7 @@ mod tests {
         l.count_steps(16);
         let before = belief_parameters(&l);
         let mut losses = LossMeans::default();
-        l.learn(64, &mut losses);
+        l.learn_while(64, &mut losses, || ());
         assert!(l.progress.updates > 0);
         assert_eq!(l.progress.belief_updates, 0);
         for (a, b) in before.iter().zip(belief_parameters(&l)) {

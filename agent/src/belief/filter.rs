@@ -5,7 +5,7 @@ use anyhow::Result;
 use tch::nn::LSTMState;
 use tch::{Kind, Tensor};
 
-use super::memory::{SequenceMemory, SequenceRecorder};
+use super::memory::SequenceRecorder;
 use super::BeliefModel;
 use crate::config::{AgentConfig, DdpgInput, OBS_DIM};
 use crate::coverage::{position_of, CoverageMap, Geometry, FEATURES};
@@ -106,13 +106,14 @@ impl BeliefFilter {
     }
 
     /// Takes the percepts of `slots` (one each), updates their beliefs and returns their DDPG
-    /// states `[k, state_dim]`. With `record`, the steps also go into the sequence memory.
+    /// states `[k, state_dim]`. With `record`, the steps are also cut into windows for the
+    /// sequence memory.
     pub fn observe(
         &mut self,
         model: Option<&BeliefModel>,
         slots: &[usize],
         percepts: &[Percept],
-        mut record: Option<(&mut SequenceRecorder, &mut SequenceMemory)>,
+        mut record: Option<&mut SequenceRecorder>,
     ) -> Result<Tensor> {
         assert_eq!(slots.len(), percepts.len());
         let k = slots.len() as i64;
@@ -157,11 +158,10 @@ impl BeliefFilter {
                 .map(|p| if p.first { 0.0 } else { p.reward })
                 .collect();
             let prev_r = Tensor::f_from_slice(&prev_r)?.f_view([k, 1])?;
-            if let Some((rec, mem)) = record.as_mut() {
+            if let Some(rec) = record.as_mut() {
                 for (j, (&s, p)) in slots.iter().zip(percepts).enumerate() {
                     let j = j as i64;
                     rec.record(
-                        mem,
                         s,
                         self.step[s],
                         (

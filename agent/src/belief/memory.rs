@@ -116,11 +116,10 @@ impl SequenceMemory {
         self.ring.push(&values.each_ref());
     }
 
-    /// `batch` windows drawn uniformly with replacement (torch's generator: seed it with
-    /// `tch::manual_seed`).
-    pub fn sample(&self, batch: usize) -> SequenceBatch {
+    /// `batch` windows drawn uniformly with replacement by `rng`.
+    pub fn sample(&self, batch: usize, rng: &mut impl rand::Rng) -> SequenceBatch {
         let [obs, flag, prev_action, prev_reward, mask, start, h0, c0, pre_mean, pre_logvar]: [Tensor; 10] =
-            self.ring.sample(batch).try_into().expect("ten columns");
+            self.ring.sample(batch, rng).try_into().expect("ten columns");
         SequenceBatch {
             obs,
             flag,
@@ -164,11 +163,14 @@ struct WindowBuilder {
     pre_logvar: Tensor,
 }
 
-/// Cuts the steps of many parallel episodes into windows and pushes them into the memory.
+/// Cuts the steps of many parallel episodes into windows, and holds each finished window
+/// until [`SequenceRecorder::drain_into`] pushes it into the memory. So recording never
+/// touches the memory, which an ELBO update may be sampling on another thread meanwhile.
 #[derive(Debug)]
 pub struct SequenceRecorder {
     window: usize,
     open: Vec<Option<WindowBuilder>>,
+    finished: Vec<WindowBuilder>,
 }
 
 impl SequenceRecorder {
@@ -177,6 +179,7 @@ impl SequenceRecorder {
         SequenceRecorder {
             window,
             open: (0..slots).map(|_| None).collect(),
+            finished: Vec::new(),
         }
     }
 
@@ -186,7 +189,6 @@ impl SequenceRecorder {
     #[allow(clippy::too_many_arguments)]
     pub fn record(
         &mut self,
-        memory: &mut SequenceMemory,
         slot: usize,
         t: usize,
         step: (&[f32], f32, [f32; 2], f32),
@@ -194,7 +196,7 @@ impl SequenceRecorder {
         pre: impl FnOnce() -> (Tensor, Tensor),
     ) {
         if t % self.window == 0 || self.open[slot].is_none() {
-            self.flush(memory, slot);
+            self.flush(slot);
             let (h0, c0) = state();
             let (pre_mean, pre_logvar) = pre();
             self.open[slot] = Some(WindowBuilder {
@@ -218,16 +220,24 @@ impl SequenceRecorder {
         w.prev_reward.push(r);
         w.steps += 1;
         if w.steps == self.window {
-            self.flush(memory, slot);
+            self.flush(slot);
         }
     }
 
-    /// Pushes the open window of `slot`, if any (at an episode's end: padded and masked).
-    pub fn flush(&mut self, memory: &mut SequenceMemory, slot: usize) {
+    /// Closes the open window of `slot`, if any (at an episode's end: it is padded and
+    /// masked when pushed).
+    pub fn flush(&mut self, slot: usize) {
         if let Some(w) = self.open[slot].take() {
             if w.steps > 0 {
-                memory.push(&w);
+                self.finished.push(w);
             }
+        }
+    }
+
+    /// Pushes the finished windows into `memory`, in the order they finished.
+    pub fn drain_into(&mut self, memory: &mut SequenceMemory) {
+        for w in self.finished.drain(..) {
+            memory.push(&w);
         }
     }
 }
@@ -255,9 +265,11 @@ mod tests {
         // A 6-step episode: one full window, one of 2 steps padded.
         for t in 0..6 {
             let o = [t as f32; 9];
-            rec.record(&mut mem, 0, t, (&o, 0.0, [0.0, 0.0], t as f32), zeros, pre);
+            rec.record(0, t, (&o, 0.0, [0.0, 0.0], t as f32), zeros, pre);
         }
-        rec.flush(&mut mem, 0);
+        assert_eq!(mem.len(), 0, "nothing reaches the memory before a drain");
+        rec.flush(0);
+        rec.drain_into(&mut mem);
         assert_eq!(mem.len(), 2);
         assert_eq!(mem.ring.column(5).double_value(&[0]), 1.0);
         assert_eq!(mem.ring.column(5).double_value(&[1]), 0.0);
@@ -269,15 +281,16 @@ mod tests {
         // Two more windows wrap around the capacity of 3.
         for t in 0..8 {
             let o = [100.0 + t as f32; 9];
-            rec.record(&mut mem, 0, t, (&o, 1.0, [0.5, -0.5], 0.0), zeros, pre);
+            rec.record(0, t, (&o, 1.0, [0.5, -0.5], 0.0), zeros, pre);
         }
+        rec.drain_into(&mut mem);
         assert_eq!(mem.len(), 3);
         assert_eq!(
             mem.ring.column(0).double_value(&[0, 0, 0]),
             104.0,
             "oldest window overwritten"
         );
-        let b = mem.sample(16);
+        let b = mem.sample(16, &mut rand_pcg::Pcg64Mcg::new(2));
         assert_eq!(b.obs.size(), vec![16, 4, 9]);
         assert_eq!(b.h0.size(), vec![1, 16, 3]);
     }

@@ -9,12 +9,18 @@ use tch::Tensor;
 
 use super::{restore_into, Optimizer};
 
-/// Adam over a set of named parameters.
+/// Adam over a set of named parameters, held in one flat buffer ([`super::flatten`]) so that
+/// an update is eight tensor ops in all, not eight per parameter.
 #[derive(Debug)]
 pub struct Adam {
     params: Vec<(String, Tensor)>,
-    m: Vec<Tensor>,
-    v: Vec<Tensor>,
+    /// The parameters' storage.
+    flat: Tensor,
+    m: Tensor,
+    v: Tensor,
+    /// Per-parameter views of `m` and `v` (checkpoint names, and the per-parameter path).
+    m_views: Vec<Tensor>,
+    v_views: Vec<Tensor>,
     t: u64,
     lr: f64,
     beta1: f64,
@@ -23,12 +29,17 @@ pub struct Adam {
 }
 
 impl Adam {
-    /// Adam with learning rate `lr`, decays `beta1`, `beta2` and `eps`.
+    /// Adam with learning rate `lr`, decays `beta1`, `beta2` and `eps`. The parameters are
+    /// moved into one buffer (their values and names stay).
     pub fn new(params: Vec<(String, Tensor)>, lr: f64, beta1: f64, beta2: f64, eps: f64) -> Adam {
-        let zeros = |ps: &[(String, Tensor)]| ps.iter().map(|(_, p)| p.zeros_like()).collect();
+        let flat = super::flatten(&params);
+        let (m, v) = (flat.zeros_like(), flat.zeros_like());
         Adam {
-            m: zeros(&params),
-            v: zeros(&params),
+            m_views: super::views_of(&m, &params),
+            v_views: super::views_of(&v, &params),
+            m,
+            v,
+            flat,
             params,
             t: 0,
             lr,
@@ -36,6 +47,11 @@ impl Adam {
             beta2,
             eps,
         }
+    }
+
+    /// The buffer that holds every parameter, in name order.
+    pub fn flat(&self) -> &Tensor {
+        &self.flat
     }
 }
 
@@ -51,20 +67,28 @@ impl Optimizer for Adam {
         let c1 = 1.0 - b1.powi(t);
         let c2 = 1.0 - b2.powi(t);
         // x ← x − (lr/c1) · m / (√v/√c2 + ε), which is the update above with the bias
-        // corrections moved onto scalars: eight tensor ops per parameter.
+        // corrections moved onto scalars: eight tensor ops on the whole buffer where every
+        // gradient is defined, else eight per parameter that has one.
         let step = -self.lr / c1;
         let root_c2 = c2.sqrt();
         tch::no_grad(|| {
+            if grads.iter().all(Tensor::defined) {
+                let parts: Vec<Tensor> = grads.iter().map(|g| g.reshape([-1])).collect();
+                let g = Tensor::cat(&parts, 0);
+                step_in_place(
+                    &self.flat,
+                    &self.m,
+                    &self.v,
+                    &g,
+                    (b1, b2, eps, step, root_c2),
+                );
+                return;
+            }
             for (i, ((_, p), g)) in self.params.iter().zip(grads).enumerate() {
-                if !g.defined() {
-                    continue;
+                if g.defined() {
+                    let c = (b1, b2, eps, step, root_c2);
+                    step_in_place(p, &self.m_views[i], &self.v_views[i], g, c);
                 }
-                let _ = self.m[i].lerp_(g, 1.0 - b1);
-                let _ = self.v[i].lerp_(&g.square(), 1.0 - b2);
-                let mut denom = self.v[i].sqrt();
-                let _ = denom.g_div_scalar_(root_c2).g_add_scalar_(eps);
-                let mut p = p.shallow_clone();
-                let _ = p.addcdiv_(&(&self.m[i] * step), &denom);
             }
         });
     }
@@ -72,8 +96,8 @@ impl Optimizer for Adam {
     fn state(&self) -> Vec<(String, Tensor)> {
         let mut out = Vec::with_capacity(2 * self.params.len() + 1);
         for (i, (name, _)) in self.params.iter().enumerate() {
-            out.push((format!("{name}.m"), self.m[i].shallow_clone()));
-            out.push((format!("{name}.v"), self.v[i].shallow_clone()));
+            out.push((format!("{name}.m"), self.m_views[i].copy()));
+            out.push((format!("{name}.v"), self.v_views[i].copy()));
         }
         out.push(("adam.t".into(), Tensor::from_slice(&[self.t as i64])));
         out
@@ -81,8 +105,8 @@ impl Optimizer for Adam {
 
     fn load_state(&mut self, named: &HashMap<String, Tensor>) -> Result<()> {
         for (i, (name, _)) in self.params.iter().enumerate() {
-            restore_into(named, &format!("{name}.m"), &mut self.m[i])?;
-            restore_into(named, &format!("{name}.v"), &mut self.v[i])?;
+            restore_into(named, &format!("{name}.m"), &mut self.m_views[i])?;
+            restore_into(named, &format!("{name}.v"), &mut self.v_views[i])?;
         }
         let t = named
             .get("adam.t")
@@ -90,6 +114,17 @@ impl Optimizer for Adam {
         self.t = u64::try_from(t.f_int64_value(&[0])?).context("negative adam.t")?;
         Ok(())
     }
+}
+
+/// One Adam step of `x` with gradient `g` and moments `m`, `v`, in place; `c` is (β₁, β₂, ε,
+/// −lr/(1 − β₁ᵗ), √(1 − β₂ᵗ)).
+fn step_in_place(x: &Tensor, m: &Tensor, v: &Tensor, g: &Tensor, c: (f64, f64, f64, f64, f64)) {
+    let (b1, b2, eps, step, root_c2) = c;
+    let _ = m.shallow_clone().lerp_(g, 1.0 - b1);
+    let _ = v.shallow_clone().lerp_(&g.square(), 1.0 - b2);
+    let mut denom = v.sqrt();
+    let _ = denom.g_div_scalar_(root_c2).g_add_scalar_(eps);
+    let _ = x.shallow_clone().addcdiv_(&(m * step), &denom);
 }
 
 #[cfg(test)]

@@ -20,6 +20,40 @@ pub fn named_parameters(vs: &VarStore) -> Vec<(String, Tensor)> {
     v
 }
 
+/// Moves `params` into one new contiguous buffer, in their order, and returns the buffer:
+/// each parameter keeps its name, shape and values, and becomes a view of its slice. An
+/// elementwise update of the buffer is then one op for all of them instead of one per
+/// parameter (tch's `VarStore::load` and `VarStore::copy` write into the views in place).
+pub fn flatten(params: &[(String, Tensor)]) -> Tensor {
+    tch::no_grad(|| {
+        let parts: Vec<Tensor> = params.iter().map(|(_, p)| p.reshape([-1])).collect();
+        let flat = Tensor::cat(&parts, 0);
+        let mut offset = 0;
+        for (_, p) in params {
+            let n = p.numel() as i64;
+            p.shallow_clone()
+                .set_data(&flat.narrow(0, offset, n).view(p.size().as_slice()));
+            offset += n;
+        }
+        flat
+    })
+}
+
+/// The slices of `flat` that the parameters' own shapes cut it into, in order: views that
+/// share its storage.
+pub fn views_of(flat: &Tensor, params: &[(String, Tensor)]) -> Vec<Tensor> {
+    let mut offset = 0;
+    params
+        .iter()
+        .map(|(_, p)| {
+            let n = p.numel() as i64;
+            let v = flat.narrow(0, offset, n).view(p.size().as_slice());
+            offset += n;
+            v
+        })
+        .collect()
+}
+
 /// What every optimizer here offers.
 pub trait Optimizer {
     /// The parameters it updates.
