@@ -25,7 +25,6 @@ pub struct Agent {
     pub ddpg: Ddpg,
 }
 
-/// File names inside a checkpoint directory.
 /// The belief model with its optimizer: what an ELBO update needs ([`Agent::split_mut`]).
 #[derive(Debug)]
 pub struct BeliefTrainer<'a> {
@@ -51,6 +50,7 @@ impl BeliefTrainer<'_> {
     }
 }
 
+/// File names inside a checkpoint directory.
 const CONFIG: &str = "config.json";
 const BELIEF: &str = "belief.safetensors";
 const ACTOR: &str = "actor.safetensors";

@@ -2,8 +2,8 @@
 //! replay of transitions and the belief's stored sequence windows). Each column is one tensor
 //! whose ring dimension (0, or 1 for LSTM states `[layers, N, hidden]`) holds the entries; a
 //! ring index overwrites the oldest entry when full, and a batch is drawn uniformly with
-//! replacement by the caller's generator (a Rust one, not torch's: the learner's threads then
-//! never share a stream, docs/agent.md Sec. 3).
+//! replacement by the caller's generator (a Rust one, not torch's: the acting thread and the
+//! ELBO's then never share a stream, docs/agent.md Sec. 3).
 
 use std::collections::HashMap;
 

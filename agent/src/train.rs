@@ -224,22 +224,18 @@ impl ActingBelief {
         self.model.as_ref()
     }
 
-    fn copy(&mut self, agent: &Agent, updates: u64) -> Result<()> {
-        if let (Some(copy), Some(model)) = (self.model.as_mut(), agent.belief.as_ref()) {
+    /// Copies the learner's belief model where it is new or an ELBO update changed it since.
+    fn refresh(&mut self, learner: &Learner) -> Result<()> {
+        let updates = learner.progress.belief_updates;
+        if self.copied_at == Some(updates) {
+            return Ok(());
+        }
+        if let (Some(copy), Some(model)) = (self.model.as_mut(), learner.agent.belief.as_ref()) {
             copy.vs
                 .copy(&model.vs)
                 .context("copy the belief model for acting")?;
         }
         self.copied_at = Some(updates);
-        Ok(())
-    }
-
-    /// Copies the learner's belief model again where an ELBO update changed it since.
-    fn refresh(&mut self, learner: &Learner) -> Result<()> {
-        let updates = learner.progress.belief_updates;
-        if self.copied_at != Some(updates) {
-            self.copy(&learner.agent, updates)?;
-        }
         Ok(())
     }
 }
@@ -270,7 +266,8 @@ const MODEL_STATE: &str = "memory.safetensors";
 const PROGRESS: &str = "progress.json";
 
 impl Learner {
-    fn new(agent: Agent) -> Result<Learner> {
+    /// A fresh learner for `agent`, its generators seeded from `seed`.
+    fn new(agent: Agent, seed: u64) -> Result<Learner> {
         let cfg = &agent.cfg;
         let replay = ReplayBuffer::new(
             cfg.replay_capacity,
@@ -299,7 +296,7 @@ impl Learner {
             memory,
             noise,
             progress: Progress::default(),
-            rngs: LearnerRngs::new(0),
+            rngs: LearnerRngs::new(seed),
             pool: learner_threads()?,
         })
     }
@@ -322,13 +319,19 @@ impl Learner {
         })
     }
 
-    fn load(dir: &Path) -> Result<Learner> {
+    /// The learner of checkpoint `dir`. Torch and the learner's generators are seeded from
+    /// `seed` and the checkpoint's env steps, so that a resumed run continues its streams
+    /// somewhere new rather than replaying the first run's noise.
+    fn load(dir: &Path, seed: u64) -> Result<Learner> {
         let agent = Agent::load(dir, Device::Cpu)?;
-        let mut l = Learner::new(agent)?;
         let p = dir.join(PROGRESS);
-        l.progress = serde_json::from_str(
+        let progress: Progress = serde_json::from_str(
             &fs::read_to_string(&p).with_context(|| format!("read {}", p.display()))?,
         )?;
+        let seed = seed ^ progress.env_steps.wrapping_mul(0x9E37_79B9);
+        tch::manual_seed(seed as i64);
+        let mut l = Learner::new(agent, seed)?;
+        l.progress = progress;
         if l.progress.belief_frozen {
             l.memory = None;
         }
@@ -441,8 +444,7 @@ impl Learner {
             }
             meanwhile()
         });
-        if imagine {
-            let model = trainer.as_ref().map(|t| t.model());
+        if let Some(model) = trainer.as_ref().map(|t| t.model()).filter(|_| imagine) {
             for _ in 0..ddpg_n {
                 let b = imagined_batch(
                     ddpg,
@@ -470,11 +472,11 @@ impl Learner {
     }
 }
 
-/// A replay batch with its first `k` rows replaced by one-step rollouts of the learned
+/// A replay batch with its first `k` (> 0) rows replaced by one-step rollouts of the learned
 /// generative `model` from the replayed latent states (torch's generator draws their noise).
 fn imagined_batch(
     ddpg: &Ddpg,
-    model: Option<&BeliefModel>,
+    model: &BeliefModel,
     replay: &ReplayBuffer,
     rng: &mut Pcg64Mcg,
     batch_size: usize,
@@ -482,9 +484,6 @@ fn imagined_batch(
     sigma: f64,
 ) -> Transitions {
     let b = replay.sample(batch_size, rng);
-    let Some(model) = model.filter(|_| k > 0) else {
-        return b;
-    };
     tch::no_grad(|| {
         let s = b.state.narrow(0, 0, k);
         let mu = ddpg.act(&s);
@@ -539,7 +538,7 @@ pub fn train(s: &TrainSettings, stop: Arc<AtomicBool>) -> Result<TrainSummary> {
         .build()?;
     let mut learner = if s.resume {
         let dir = resolve_checkpoint(&s.run_dir)?;
-        let mut l = Learner::load(&dir)?;
+        let l = Learner::load(&dir, s.seed)?;
         truncate_jsonl(
             &s.run_dir.join("episodes.jsonl"),
             l.progress.episodes_finished as usize,
@@ -548,16 +547,10 @@ pub fn train(s: &TrainSettings, stop: Arc<AtomicBool>) -> Result<TrainSummary> {
             &s.run_dir.join("progress.jsonl"),
             l.progress.progress_lines as usize,
         )?;
-        // Continue the streams somewhere new rather than replaying the first run's noise.
-        let seed = s.seed ^ l.progress.env_steps.wrapping_mul(0x9E37_79B9);
-        tch::manual_seed(seed as i64);
-        l.rngs = LearnerRngs::new(seed);
         l
     } else {
         tch::manual_seed(s.seed as i64);
-        let mut l = Learner::new(Agent::new(s.cfg.clone(), Device::Cpu)?)?;
-        l.rngs = LearnerRngs::new(s.seed);
-        l
+        Learner::new(Agent::new(s.cfg.clone(), Device::Cpu)?, s.seed)?
     };
     let cfg = learner.agent.cfg.clone();
     let mut episodes_out = JsonlWriter::append(&s.run_dir.join("episodes.jsonl"))?;
@@ -653,8 +646,8 @@ pub fn train(s: &TrainSettings, stop: Arc<AtomicBool>) -> Result<TrainSummary> {
             let _guard = rt.enter();
             env.start_step(&all, &sent)
         };
-        // The server steps, and the filter takes its results, while the learner's threads
-        // learn from what is already stored.
+        // The server steps while DDPG learns from what is already stored; then the filter
+        // takes the results while the ELBO's thread may still be learning.
         let recording = learner.memory.is_some();
         let (results, mut next) = learner.learn_while(n, &mut losses, || -> Result<_> {
             let results = rt.block_on(env.finish_step(pending))?;
@@ -987,11 +980,11 @@ mod tests {
             belief_update_every: 8,
             ..small_config()
         };
-        let mut l = Learner::new(Agent::new(cfg.clone(), Device::Cpu).unwrap()).unwrap();
+        let mut l = Learner::new(Agent::new(cfg.clone(), Device::Cpu).unwrap(), 5).unwrap();
         l.replay.push(&transitions(&cfg, 64));
         record_windows(&mut l, 4);
         // The reference: a copy of the same agent, updated by one thread in sequence with a
-        // generator seeded as the learner's DDPG thread's.
+        // generator seeded like the learner's DDPG generator.
         let dir =
             std::env::temp_dir().join(format!("explorer-agent-threads-{}", std::process::id()));
         let _ = fs::remove_dir_all(&dir);
@@ -999,7 +992,6 @@ mod tests {
         l.agent.save(&dir).unwrap();
         let mut reference = Agent::load(&dir, Device::Cpu).unwrap();
         fs::remove_dir_all(&dir).unwrap();
-        l.rngs = LearnerRngs::new(5);
         let mut rng = LearnerRngs::new(5).ddpg;
         let before = belief_parameters(&l);
 
@@ -1042,7 +1034,7 @@ mod tests {
             belief_update_every: 8,
             ..small_config()
         };
-        let mut l = Learner::new(Agent::new(cfg, Device::Cpu).unwrap()).unwrap();
+        let mut l = Learner::new(Agent::new(cfg, Device::Cpu).unwrap(), 0).unwrap();
         record_windows(&mut l, 4);
         let mut acting = ActingBelief::new(&l).unwrap();
         let same = |acting: &ActingBelief, l: &Learner| {
@@ -1102,7 +1094,7 @@ mod tests {
             belief_freeze_steps: Some(40),
             ..small_config()
         };
-        let mut l = Learner::new(Agent::new(cfg.clone(), Device::Cpu).unwrap()).unwrap();
+        let mut l = Learner::new(Agent::new(cfg.clone(), Device::Cpu).unwrap(), 0).unwrap();
         l.replay.push(&transitions(&cfg, 16));
         l.count_steps(16);
         assert_eq!((l.replay.len(), l.progress.belief_frozen), (16, false));
@@ -1134,7 +1126,7 @@ mod tests {
             std::env::temp_dir().join(format!("explorer-agent-freeze-{}", std::process::id()));
         let _ = fs::remove_dir_all(&dir);
         let ckpt = l.save(&dir).unwrap();
-        let back = Learner::load(&ckpt).unwrap();
+        let back = Learner::load(&ckpt, 0).unwrap();
         assert!(back.progress.belief_frozen && back.memory.is_none());
         assert_eq!(back.replay.len(), 16);
         fs::remove_dir_all(&dir).unwrap();

@@ -116,6 +116,15 @@ fn p50_p99(mut lat: Vec<Duration>) -> (Duration, Duration) {
     (at(0.5), at(0.99))
 }
 
+/// One latency line: `label`, p50 and p99 in µs, then `note` in brackets.
+fn print_latency(label: &str, (p50, p99): (Duration, Duration), note: &str) {
+    println!(
+        "{label:<25}p50 {:>6.1} µs   p99 {:>6.1} µs   ({note})",
+        p50.as_secs_f64() * 1e6,
+        p99.as_secs_f64() * 1e6,
+    );
+}
+
 fn main() {
     // The allocator settings of the explorer-server binary (this may start the bench again).
     explorer_server::allocator::exec_with_settings();
@@ -206,13 +215,13 @@ fn main() {
             let rate = count as f64 / t.elapsed().as_secs_f64();
             let unary_cpu = cpu_per_step(cpu, count);
             let (p50, p99) = p50_p99(lat);
-            println!(
-                "unary Step:              p50 {:>6.1} µs   p99 {:>6.1} µs   ({:.0} steps/s, {} calls, {unary_cpu}; {:.4} of the model)",
-                p50.as_secs_f64() * 1e6,
-                p99.as_secs_f64() * 1e6,
-                rate,
-                count,
-                ratio(rate),
+            print_latency(
+                "unary Step:",
+                (p50, p99),
+                &format!(
+                    "{rate:.0} steps/s, {count} calls, {unary_cpu}; {:.4} of the model",
+                    ratio(rate)
+                ),
             );
             unary = Some((p50, p99));
             // The same steps as StreamSteps requests in lockstep: what a single env client
@@ -234,17 +243,15 @@ fn main() {
             }
             drop(tx);
             let stream_cpu = cpu_per_step(cpu, count);
-            let (p50, p99) = p50_p99(lat);
-            println!(
-                "Step on a stream:        p50 {:>6.1} µs   p99 {:>6.1} µs   (lockstep StreamSteps requests, {count} calls, {stream_cpu})",
-                p50.as_secs_f64() * 1e6,
-                p99.as_secs_f64() * 1e6,
+            print_latency(
+                "Step on a stream:",
+                p50_p99(lat),
+                &format!("lockstep StreamSteps requests, {count} calls, {stream_cpu}"),
             );
-            let (tcp50, tcp99) = tcp_ping_pong(count as usize);
-            println!(
-                "loopback TCP ping-pong:  p50 {:>6.1} µs   p99 {:>6.1} µs   (64 bytes each way, two threads, blocking reads: the floor under a round trip here)",
-                tcp50.as_secs_f64() * 1e6,
-                tcp99.as_secs_f64() * 1e6,
+            print_latency(
+                "loopback TCP ping-pong:",
+                tcp_ping_pong(count as usize),
+                "64 bytes each way, two threads, blocking reads: the floor under a round trip here",
             );
         }
 

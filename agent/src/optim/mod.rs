@@ -28,12 +28,8 @@ pub fn flatten(params: &[(String, Tensor)]) -> Tensor {
     tch::no_grad(|| {
         let parts: Vec<Tensor> = params.iter().map(|(_, p)| p.reshape([-1])).collect();
         let flat = Tensor::cat(&parts, 0);
-        let mut offset = 0;
-        for (_, p) in params {
-            let n = p.numel() as i64;
-            p.shallow_clone()
-                .set_data(&flat.narrow(0, offset, n).view(p.size().as_slice()));
-            offset += n;
+        for ((_, p), slice) in params.iter().zip(views_of(&flat, params)) {
+            p.shallow_clone().set_data(&slice);
         }
         flat
     })
