@@ -1,11 +1,12 @@
 //! Learner throughput without the server (issue 12 item 7): DDPG updates per second for a
-//! preset's networks on replayed batches, and ELBO updates per second, on one torch thread
-//! (`--threads T` for T intra-op threads).
+//! preset's networks on replayed batches, on one thread and with the critic step on a second
+//! thread (as training does where that thread is free), and ELBO updates per second; torch
+//! runs one intra-op thread per thread (`--threads T` for T).
 //!
 //!   cargo bench -p explorer-agent --bench update -- [--seconds S] [--rounds N] [--threads T]
 //!
-//! Each round measures DDPG (with the belief model off and on, so the state width is the
-//! preset's) and then the ELBO update, for S seconds each; the figures are printed per round
+//! Each round measures DDPG (with the belief model on, so the state width is the preset's, on
+//! one thread and on two, then off on one) and then the ELBO update, for S seconds each; the figures are printed per round
 //! and as min–max over the rounds.
 
 use explorer_agent::agent::Agent;
@@ -41,8 +42,9 @@ fn filled_replay(cfg: &AgentConfig) -> ReplayBuffer {
     r
 }
 
-/// DDPG updates per second on batches sampled from a full replay memory.
-fn ddpg_rate(cfg: &AgentConfig, seconds: f64) -> f64 {
+/// DDPG updates per second on batches sampled from a full replay memory, with the critic
+/// steps on `beside`'s thread where given.
+fn ddpg_rate(cfg: &AgentConfig, seconds: f64, beside: Option<&rayon::ThreadPool>) -> f64 {
     let mut agent = Agent::new(cfg.clone(), Device::Cpu).expect("a valid preset");
     let replay = filled_replay(cfg);
     let until = Duration::from_secs_f64(seconds);
@@ -51,7 +53,10 @@ fn ddpg_rate(cfg: &AgentConfig, seconds: f64) -> f64 {
     let mut n = 0u64;
     while started.elapsed() < until {
         let b = replay.sample(cfg.batch_size, &mut rng);
-        agent.ddpg.update(&b);
+        match beside {
+            Some(pool) => agent.ddpg.update_beside(b, pool),
+            None => agent.ddpg.update(&b),
+        };
         n += 1;
     }
     n as f64 / started.elapsed().as_secs_f64()
@@ -119,27 +124,38 @@ fn main() {
         belief: false,
         ..AgentConfig::tuned()
     };
+    let torch_threads = threads as i32;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .start_handler(move |_| tch::set_num_threads(torch_threads))
+        .build()
+        .expect("a second thread");
     let mut on_rates = Vec::new();
+    let mut beside_rates = Vec::new();
     let mut off_rates = Vec::new();
     let mut elbo_rates = Vec::new();
     for round in 1..=rounds {
-        let on = ddpg_rate(&tuned, seconds);
-        let off = ddpg_rate(&off, seconds);
+        let on = ddpg_rate(&tuned, seconds, None);
+        let beside = ddpg_rate(&tuned, seconds, Some(&pool));
+        let off = ddpg_rate(&off, seconds, None);
         let elbo = elbo_rate(&tuned, seconds);
         println!(
-            "round {round}: DDPG updates/s tuned {on:.0} (state {}), belief off {off:.0}; \
-             ELBO updates/s {elbo:.1} (batch {} × {} steps)",
+            "round {round}: DDPG updates/s tuned {on:.0} (state {}), critic beside {beside:.0}, \
+             belief off {off:.0}; ELBO updates/s {elbo:.1} (batch {} × {} steps)",
             tuned.ddpg_state_dim(),
             tuned.belief_batch,
             tuned.bptt_window
         );
         on_rates.push(on);
+        beside_rates.push(beside);
         off_rates.push(off);
         elbo_rates.push(elbo);
     }
     println!(
-        "DDPG updates/s, one thread: tuned {} ; belief off {} ; ELBO updates/s {}",
+        "DDPG updates/s: tuned {} on one thread, {} on two (critic beside); belief off {} ; \
+         ELBO updates/s {}",
         range(&on_rates),
+        range(&beside_rates),
         range(&off_rates),
         range(&elbo_rates)
     );

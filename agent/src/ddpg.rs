@@ -75,11 +75,16 @@ pub struct Ddpg {
     critic_target: Critic,
     actor_opt: Adam,
     critic_opt: Adam,
+    /// The critic as it was before the update's critic step, which the actor step reads: a
+    /// copy, so that the two steps share no tensor and may run on two threads.
+    critic_before: Critic,
+    /// (the copy's buffer, the critic's buffer).
+    critic_before_pair: (Tensor, Tensor),
     /// (target variable, its source) of both nets, for Eq. 12.
     target_pairs: Vec<(Tensor, Tensor)>,
-    gamma: f64,
+    /// (γ, reward scale) of the critic's TD target.
+    td: (f64, f64),
     soft_update: f64,
-    reward_scale: f64,
 }
 
 impl Ddpg {
@@ -119,8 +124,13 @@ impl Ddpg {
             target_pair(&actor_target_vs, &actor_opt)?,
             target_pair(&critic_target_vs, &critic_opt)?,
         ];
+        let critic_before_vs = nn::VarStore::new(device);
+        let critic_before = Critic::new(&critic_before_vs, d, cfg.critic_hidden);
+        let critic_before_pair = target_pair(&critic_before_vs, &critic_opt)?;
         Ok(Ddpg {
             target_pairs,
+            critic_before,
+            critic_before_pair,
             actor_opt,
             critic_opt,
             actor_vs,
@@ -131,9 +141,8 @@ impl Ddpg {
             critic,
             actor_target,
             critic_target,
-            gamma: cfg.gamma,
+            td: (cfg.gamma, cfg.reward_scale),
             soft_update: cfg.soft_update,
-            reward_scale: cfg.reward_scale,
         })
     }
 
@@ -147,27 +156,54 @@ impl Ddpg {
         tch::no_grad(|| self.critic.forward(state, action))
     }
 
-    /// One update of critic (Eq. 14), actor (Eq. 13) and targets (Eq. 12).
+    /// One update of actor (Eq. 13), critic (Eq. 14) and targets (Eq. 12). The actor step
+    /// ascends the critic as it was before this update's critic step (docs/agent.md Sec. 3,
+    /// "Actor and critic side by side"), so the two steps depend on nothing the other writes.
     pub fn update(&mut self, b: &Transitions) -> DdpgLosses {
-        let target: Tensor = tch::no_grad(|| {
-            let next_q = self
-                .critic_target
-                .forward(&b.next_state, &self.actor_target.forward(&b.next_state));
-            &b.reward * self.reward_scale + (1.0 - &b.terminated) * next_q * self.gamma
-        });
-        let q = self.critic.forward(&b.state, &b.action);
-        let critic_loss = (q - target).square().mean(Kind::Float);
-        self.critic_opt.minimize(&critic_loss, 0.0);
-        let actor_loss = -self
-            .critic
-            .forward(&b.state, &self.actor.forward(&b.state))
-            .mean(Kind::Float);
-        self.actor_opt.minimize(&actor_loss, 0.0);
+        let (actor_nets, critic_nets) = self.steps();
+        let actor = actor_nets.step(&b.state);
+        let critic = critic_nets.step(b);
         self.soft_update_targets();
-        DdpgLosses {
-            critic: critic_loss.double_value(&[]),
-            actor: actor_loss.double_value(&[]),
-        }
+        DdpgLosses { critic, actor }
+    }
+
+    /// [`Ddpg::update`] with the critic step on `pool`'s thread while the actor step runs on
+    /// this one: the same arithmetic on the same values, so the same result, bit for bit.
+    pub fn update_beside(&mut self, b: Transitions, pool: &rayon::ThreadPool) -> DdpgLosses {
+        let state = b.state.shallow_clone();
+        let (actor_nets, critic_nets) = self.steps();
+        let mut critic = f64::NAN;
+        let out = &mut critic;
+        let actor = pool.in_place_scope(|scope| {
+            // The job gets `&mut`s and owned tensors: a tensor is `Send` but not `Sync`.
+            scope.spawn(move |_| *out = critic_nets.step(&b));
+            actor_nets.step(&state)
+        });
+        self.soft_update_targets();
+        DdpgLosses { critic, actor }
+    }
+
+    /// The two steps' networks, borrowed apart, after the critic is copied into the one the
+    /// actor step reads.
+    fn steps(&mut self) -> (ActorStep<'_>, CriticStep<'_>) {
+        let (before, critic) = &self.critic_before_pair;
+        tch::no_grad(|| before.shallow_clone().copy_(critic));
+        let (gamma, reward_scale) = self.td;
+        (
+            ActorStep {
+                actor: &mut self.actor,
+                opt: &mut self.actor_opt,
+                critic: &mut self.critic_before,
+            },
+            CriticStep {
+                critic: &mut self.critic,
+                opt: &mut self.critic_opt,
+                actor_target: &mut self.actor_target,
+                critic_target: &mut self.critic_target,
+                gamma,
+                reward_scale,
+            },
+        )
     }
 
     /// Eq. 12: θ' ← σ θ + (1 − σ) θ' for both targets.
@@ -208,6 +244,56 @@ impl Ddpg {
             opt.load_state(&sub)?;
         }
         Ok(())
+    }
+}
+
+// The networks of the two steps of an update. Each holds `&mut`s, even of what it only
+// reads, so that it may go to another thread: a tensor is `Send` but not `Sync`.
+
+/// Eq. 13's step: the actor, its optimizer, and the critic as it was before the update.
+struct ActorStep<'a> {
+    actor: &'a mut Actor,
+    opt: &'a mut Adam,
+    critic: &'a mut Critic,
+}
+
+impl ActorStep<'_> {
+    /// One Adam step of the actor up the gradient of mean Q(S, μ(S)) (the critic's weights
+    /// get no gradient). Returns the loss, −mean Q.
+    fn step(self, state: &Tensor) -> f64 {
+        let loss = -self
+            .critic
+            .forward(state, &self.actor.forward(state))
+            .mean(Kind::Float);
+        self.opt.minimize(&loss, 0.0);
+        loss.double_value(&[])
+    }
+}
+
+/// Eq. 14's step: the critic, its optimizer, and the two targets of its TD target.
+struct CriticStep<'a> {
+    critic: &'a mut Critic,
+    opt: &'a mut Adam,
+    actor_target: &'a mut Actor,
+    critic_target: &'a mut Critic,
+    gamma: f64,
+    reward_scale: f64,
+}
+
+impl CriticStep<'_> {
+    /// One Adam step of the critic down the mean squared TD error, with the target
+    /// y = scale·R + (1 − terminated)·γ·Q'(S', μ'(S')). Returns the loss.
+    fn step(self, b: &Transitions) -> f64 {
+        let target: Tensor = tch::no_grad(|| {
+            let next_q = self
+                .critic_target
+                .forward(&b.next_state, &self.actor_target.forward(&b.next_state));
+            &b.reward * self.reward_scale + (1.0 - &b.terminated) * next_q * self.gamma
+        });
+        let q = self.critic.forward(&b.state, &b.action);
+        let loss = (q - target).square().mean(Kind::Float);
+        self.opt.minimize(&loss, 0.0);
+        loss.double_value(&[])
     }
 }
 
@@ -324,6 +410,99 @@ mod tests {
         );
         back.update(&batch);
         check(&back);
+    }
+
+    /// A batch of transitions from `state` and `action` with the given reward.
+    fn batch_from(state: &Tensor, action: &Tensor, reward: f64) -> Transitions {
+        let b = state.size()[0];
+        let f = (Kind::Float, Device::Cpu);
+        Transitions {
+            state: state.shallow_clone(),
+            action: action.shallow_clone(),
+            reward: Tensor::ones([b, 1], f) * reward,
+            next_state: state.flip([0]),
+            terminated: Tensor::zeros([b, 1], f),
+        }
+    }
+
+    /// A second DDPG equal to `d`: its networks copied, its optimizers as fresh as `d`'s (so
+    /// that tests beside this one, drawing from torch's generator, cannot tell them apart).
+    fn twin(cfg: &AgentConfig, d: &Ddpg) -> Ddpg {
+        let mut t = Ddpg::new(cfg, Device::Cpu).unwrap();
+        t.actor_vs.copy(&d.actor_vs).unwrap();
+        t.critic_vs.copy(&d.critic_vs).unwrap();
+        t.actor_target_vs.copy(&d.actor_target_vs).unwrap();
+        t.critic_target_vs.copy(&d.critic_target_vs).unwrap();
+        t
+    }
+
+    fn random_actions(b: i64) -> Tensor {
+        Tensor::rand([b, 2], (Kind::Float, Device::Cpu)) * 2.0 - 1.0
+    }
+
+    fn same_networks(a: &Ddpg, b: &Ddpg) -> bool {
+        [
+            (&a.actor_vs, &b.actor_vs),
+            (&a.critic_vs, &b.critic_vs),
+            (&a.actor_target_vs, &b.actor_target_vs),
+            (&a.critic_target_vs, &b.critic_target_vs),
+        ]
+        .iter()
+        .all(|(x, y)| {
+            named_parameters(x)
+                .iter()
+                .zip(named_parameters(y))
+                .all(|((_, p), (_, q))| p.equal(&q))
+        })
+    }
+
+    #[test]
+    fn the_critic_step_beside_gives_the_sequential_update_bit_for_bit() {
+        let (cfg, mut sequential) = tuned_without_belief(7);
+        let mut beside = twin(&cfg, &sequential);
+        assert!(same_networks(&sequential, &beside));
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        for k in 0..20 {
+            let state = Tensor::rand([32, cfg.ddpg_state_dim()], (Kind::Float, Device::Cpu));
+            let b = batch_from(&state, &random_actions(32), k as f64 * 0.1 - 1.0);
+            let beside_b = Transitions {
+                state: b.state.shallow_clone(),
+                action: b.action.shallow_clone(),
+                reward: b.reward.shallow_clone(),
+                next_state: b.next_state.shallow_clone(),
+                terminated: b.terminated.shallow_clone(),
+            };
+            let one = sequential.update(&b);
+            let two = beside.update_beside(beside_b, &pool);
+            assert_eq!(one, two, "losses of update {k}");
+            assert!(same_networks(&sequential, &beside), "networks after {k}");
+        }
+    }
+
+    /// The actor step reads the critic as it was before the update: two updates whose
+    /// batches share their states but not their rewards move the critics apart and the
+    /// actors alike.
+    #[test]
+    fn the_actor_step_ascends_the_critic_before_this_updates_critic_step() {
+        let (cfg, mut one) = tuned_without_belief(8);
+        let mut two = twin(&cfg, &one);
+        let state = Tensor::rand([64, cfg.ddpg_state_dim()], (Kind::Float, Device::Cpu));
+        let action = random_actions(64);
+        let low = batch_from(&state, &action, -5.0);
+        let high = batch_from(&state, &action, 5.0);
+        one.update(&low);
+        two.update(&high);
+        let critic = |d: &Ddpg| d.q_value(&state, &low.action);
+        assert!(!critic(&one).equal(&critic(&two)), "the critics differ");
+        assert!(one.act(&state).equal(&two.act(&state)), "the actors do not");
+        // The next update's actor step reads the updated critics, and the actors part.
+        let next = batch_from(&state, &action, 0.0);
+        one.update(&next);
+        two.update(&next);
+        assert!(!one.act(&state).equal(&two.act(&state)));
     }
 
     #[test]

@@ -5,6 +5,8 @@
 use anyhow::{bail, Context, Result};
 use explorer_model::policy::{Policy, PolicyKind};
 use explorer_model::{derive_seed, Aggregate};
+use rand::SeedableRng;
+use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 use std::fs;
 use std::path::PathBuf;
@@ -18,6 +20,7 @@ use crate::config::AgentConfig;
 use crate::env::{connect, eval_seed, BatchEnv, EpisodeSpec, Sensed};
 use crate::interval::Intervals;
 use crate::metrics::{EpisodeRecord, EpisodeTracker, JsonlWriter};
+use crate::noise::perturb;
 use crate::train::machine_description;
 use explorer_proto::v1::explorer_client::ExplorerClient;
 use tonic::transport::Channel;
@@ -107,6 +110,10 @@ pub enum Actor<'a> {
         filter: BeliefFilter,
         /// The exploration noise kept at evaluation; 0 = deterministic.
         sigma: f64,
+        /// The noise's own generator, seeded alike for every actor: a noisy evaluation is
+        /// repeatable, and one made during training draws nothing from torch's generator,
+        /// which the ELBO updates use.
+        rng: Pcg64Mcg,
     },
     /// A baseline, one instance per slot, rebuilt for every episode.
     Baseline(Vec<Box<dyn Policy>>, PolicyKind),
@@ -128,6 +135,7 @@ impl<'a> Actor<'a> {
             agent,
             filter: BeliefFilter::new(&agent.cfg, agent.belief.as_ref(), slots),
             sigma,
+            rng: Pcg64Mcg::seed_from_u64(0x5EED_E7A1),
         }
     }
 
@@ -144,12 +152,13 @@ impl<'a> Actor<'a> {
                 agent,
                 filter,
                 sigma,
+                rng,
             } => {
                 let percepts: Vec<Percept> = sensed.iter().map(|s| s.percept).collect();
                 let states = filter.observe(agent.belief.as_ref(), slots, &percepts, None)?;
                 let mut a = agent.ddpg.act(&states);
                 if *sigma > 0.0 {
-                    a = (&a + a.randn_like() * *sigma).clamp(-1.0, 1.0);
+                    a = perturb(&a, *sigma, rng);
                 }
                 let v = Vec::<f32>::try_from(a.contiguous().view([-1]))?;
                 let out: Vec<[f64; 2]> = v
@@ -307,8 +316,6 @@ pub fn evaluate(s: &EvalSettings) -> Result<EvalSummary> {
         .enable_all()
         .build()?;
     let slots = s.parallel.min(s.episodes as usize).max(1);
-    // The noise of a noisy evaluation is torch's: seeded, so a rerun gives the same episodes.
-    tch::manual_seed(0x5EED_E7A1);
     let checkpoint = match &s.policy {
         EvalPolicy::Checkpoint(path) => Some(resolve_checkpoint(path)?),
         EvalPolicy::Baseline(_) => None,
@@ -376,6 +383,45 @@ pub fn evaluate(s: &EvalSettings) -> Result<EvalSummary> {
 mod tests {
     use super::*;
     use crate::config::Preset;
+
+    /// A noisy evaluation's actions repeat, whatever state torch's generator is in (tests
+    /// beside this one may draw from it too, so that is all a test can ask of it).
+    #[test]
+    fn noisy_acting_repeats_whatever_torchs_generator_holds() {
+        tch::manual_seed(11);
+        let mut cfg = AgentConfig::tuned();
+        cfg.lstm_hidden = 8;
+        let agent = Agent::new(cfg, Device::Cpu).unwrap();
+        let sensed = |step: usize| Sensed {
+            percept: Percept {
+                obs: std::array::from_fn(|k| ((k + step) as f32 * 0.3).sin()),
+                tracked: false,
+                reward: 0.0,
+                first: step == 0,
+            },
+            observation: None,
+            truth: None,
+            reward: 0.0,
+            detected: false,
+            outcome: None,
+            terminated: false,
+            steps: Vec::new(),
+        };
+        let roll = |sigma: f64| {
+            let mut actor = Actor::trained(&agent, 2, sigma);
+            let mut out = Vec::new();
+            for step in 0..4 {
+                let s = sensed(step);
+                out.extend(actor.act(&[0, 1], &[&s, &s]).unwrap());
+            }
+            out
+        };
+        tch::manual_seed(12);
+        let noisy = roll(0.3);
+        tch::manual_seed(13);
+        assert_eq!(noisy, roll(0.3), "torch's seed does not reach the noise");
+        assert_ne!(noisy, roll(0.0), "the noise is there");
+    }
 
     #[test]
     fn the_description_names_the_belief_the_map_and_a_hold() {

@@ -20,12 +20,11 @@ use crate::config::{AgentConfig, ACTION_DIM};
 use crate::ddpg::Ddpg;
 use crate::env::{connect, train_seed, BatchEnv, EpisodeSpec, Sensed};
 use crate::metrics::{read_jsonl, truncate_jsonl, EpisodeRecord, EpisodeTracker, JsonlWriter};
-use crate::noise::NoiseSchedule;
+use crate::noise::{perturb, NoiseSchedule};
 use crate::replay::{ReplayBuffer, Transitions};
 use crate::selection::{Selector, Validation};
 use explorer_model::{Outcome, SACRIFICE_REWARD};
 use rand::{Rng, SeedableRng};
-use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64Mcg;
 
 /// Validated settings of a training run.
@@ -182,20 +181,24 @@ struct Learner {
     /// Each part's own generator, so that no two threads draw from one stream and a run is
     /// reproducible from its seed (torch's generator is left to the ELBO updates alone).
     rngs: LearnerRngs,
-    /// The thread the ELBO updates run on, kept for the whole run: a thread made per cycle
-    /// cost more than it saved (MKL and the allocator set up each one anew).
+    /// The learner's second thread, kept for the whole run (a thread made per cycle cost more
+    /// than it saved: MKL and the allocator set up each one anew). The ELBO updates run on it
+    /// before the freeze, and the critic steps where no ELBO update is due.
     pool: rayon::ThreadPool,
+    /// Whether the critic steps go to `pool` where it is free: where the machine has a second
+    /// core. Either way gives the same result, bit for bit.
+    critic_beside: bool,
 }
 
-/// The ELBO's thread, with the caller's torch intra-op thread count.
-fn learner_threads() -> Result<rayon::ThreadPool> {
+/// The learner's second thread, with the caller's torch intra-op thread count.
+fn learner_thread() -> Result<rayon::ThreadPool> {
     let torch_threads = tch::get_num_threads();
     rayon::ThreadPoolBuilder::new()
         .num_threads(1)
-        .thread_name(|_| "elbo".into())
+        .thread_name(|_| "learner".into())
         .start_handler(move |_| tch::set_num_threads(torch_threads))
         .build()
-        .context("start the ELBO's thread")
+        .context("start the learner's second thread")
 }
 
 /// The acting thread's copy of the belief model: the learner's as it was at the start of the
@@ -297,7 +300,8 @@ impl Learner {
             noise,
             progress: Progress::default(),
             rngs: LearnerRngs::new(seed),
-            pool: learner_threads()?,
+            pool: learner_thread()?,
+            critic_beside: std::thread::available_parallelism().is_ok_and(|n| n.get() >= 2),
         })
     }
 
@@ -376,9 +380,7 @@ impl Learner {
             return Tensor::from_slice(&u).view([n, ACTION_DIM]);
         }
         let sigma = self.noise.sigma(self.progress.env_steps);
-        let mu = self.agent.ddpg.act(states);
-        let e: Vec<f32> = (0..count).map(|_| StandardNormal.sample(rng)).collect();
-        (&mu + Tensor::from_slice(&e).view([n, ACTION_DIM]) * sigma).clamp(-1.0, 1.0)
+        perturb(&self.agent.ddpg.act(states), sigma, rng)
     }
 
     /// Pays the updates owed for `new_steps` more transitions, then runs `meanwhile` (the
@@ -419,10 +421,20 @@ impl Learner {
             rngs,
             progress,
             pool,
+            critic_beside,
             ..
         } = self;
+        let pool = &*pool;
         let (ddpg, mut trainer) = agent.split_mut();
         let imagine = imagined > 0 && trainer.is_some();
+        // The critic steps take the second thread wherever the ELBO does not.
+        let update = |ddpg: &mut Ddpg, b: Transitions, pool_free: bool| {
+            if *critic_beside && pool_free {
+                ddpg.update_beside(b, pool)
+            } else {
+                ddpg.update(&b)
+            }
+        };
         let (mut ddpg_losses, mut elbo_terms) = (Vec::new(), Vec::new());
         let out = pool.in_place_scope(|scope| {
             // The job gets `&mut`s: a tensor is `Send` but not `Sync`.
@@ -439,7 +451,8 @@ impl Learner {
             }
             if !imagine {
                 for _ in 0..ddpg_n {
-                    ddpg_losses.push(ddpg.update(&replay.sample(batch_size, &mut rngs.ddpg)));
+                    let b = replay.sample(batch_size, &mut rngs.ddpg);
+                    ddpg_losses.push(update(ddpg, b, belief_n == 0));
                 }
             }
             meanwhile()
@@ -455,7 +468,7 @@ impl Learner {
                     imagined,
                     sigma,
                 );
-                ddpg_losses.push(ddpg.update(&b));
+                ddpg_losses.push(update(ddpg, b, true));
             }
         }
         for l in &ddpg_losses {
@@ -1008,8 +1021,13 @@ mod tests {
                 .any(|(a, b)| !a.equal(&b)),
             "the ELBO updates moved the belief model"
         );
+        // A cycle with no ELBO update due (6 steps owe 0.75 of one): its 3 DDPG updates put
+        // the critic steps on the second thread, on any machine.
+        l.critic_beside = true;
+        l.learn_while(6, &mut losses, || ());
+        assert_eq!((l.progress.updates, l.progress.belief_updates), (19, 4));
 
-        for _ in 0..16 {
+        for _ in 0..19 {
             reference
                 .ddpg
                 .update(&l.replay.sample(cfg.batch_size, &mut rng));

@@ -12,42 +12,15 @@ use explorer_agent::selection::{Validation, ValidationRecord};
 use explorer_agent::train::{train, ProgressRecord, TrainSettings};
 use explorer_model::policy::PolicyKind;
 use explorer_model::{Level, RuleSet};
-use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::Duration;
 
-use common::ServerProcess;
+use common::{small_config, temp_dir, ServerProcess};
 
 /// A server process (the agent's commands run their own runtime, blocking).
 fn server() -> ServerProcess {
     ServerProcess::start()
-}
-
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("explorer-agent-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-/// A small but complete tuned configuration, learning from the first few hundred steps.
-fn small_config() -> AgentConfig {
-    let mut c = AgentConfig::tuned();
-    c.parallel_episodes = 8;
-    c.lstm_hidden = 32;
-    c.actor_hidden = 64;
-    c.critic_hidden = 64;
-    c.generative_hidden = 64;
-    c.learning_starts = 256;
-    c.belief_learning_starts = 256;
-    c.belief_batch = 16;
-    c.batch_size = 64;
-    c.replay_capacity = 20_000;
-    c.sequence_capacity = 20_000;
-    // Frozen inside the first run below, so the resumed run goes on frozen.
-    c.belief_freeze_steps = Some(800);
-    c
 }
 
 #[test]

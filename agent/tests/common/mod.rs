@@ -1,6 +1,7 @@
 //! The agent's tests talk to a real `explorer-server` process, as a user's agent does: the
 //! agent crate depends on the model and the protocol only, never on the server crate.
 
+use explorer_agent::config::AgentConfig;
 use std::net::{SocketAddr, TcpListener, TcpStream};
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
@@ -75,4 +76,33 @@ impl Drop for ServerProcess {
         let _ = self.child.kill();
         let _ = self.child.wait();
     }
+}
+
+/// A fresh directory under the system's temp dir, unique to this process.
+#[allow(dead_code)] // not every test binary uses it
+pub fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("explorer-agent-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A small but complete tuned configuration, learning from the first few hundred steps.
+#[allow(dead_code)] // not every test binary uses it
+pub fn small_config() -> AgentConfig {
+    let mut c = AgentConfig::tuned();
+    c.parallel_episodes = 8;
+    c.lstm_hidden = 32;
+    c.actor_hidden = 64;
+    c.critic_hidden = 64;
+    c.generative_hidden = 64;
+    c.learning_starts = 256;
+    c.belief_learning_starts = 256;
+    c.belief_batch = 16;
+    c.batch_size = 64;
+    c.replay_capacity = 20_000;
+    c.sequence_capacity = 20_000;
+    // Frozen inside a run of 1 200 steps, so that a run resumed after it goes on frozen.
+    c.belief_freeze_steps = Some(800);
+    c
 }
