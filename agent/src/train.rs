@@ -385,11 +385,11 @@ impl Learner {
 
     /// Pays the updates owed for `new_steps` more transitions, then runs `meanwhile` (the
     /// rest of the cycle: the server's step and the filter's, which read neither DDPG nor the
-    /// learner's belief model). The ELBO updates run on the learner's own thread meanwhile;
-    /// the DDPG updates run on this one first, as they did before that thread existed, so a
-    /// cycle without ELBO updates (all of them after the freeze) hands nothing over. Where
-    /// DDPG imagines transitions with the belief model (`imagined_fraction` > 0), its updates
-    /// wait for the ELBO's.
+    /// learner's belief model). The ELBO updates run on the learner's second thread meanwhile,
+    /// and the DDPG updates on this one first. In a cycle with no ELBO update due (all of them
+    /// after the freeze), each DDPG update's critic step takes the second thread instead
+    /// ([`Ddpg::update_beside`]). Where DDPG imagines transitions with the belief model
+    /// (`imagined_fraction` > 0), its updates wait for the ELBO's.
     fn learn_while<T>(
         &mut self,
         new_steps: usize,
