@@ -10,7 +10,7 @@
 //! - [`coverage`]: the search memory (what the own radar has swept) and its intrinsic reward.
 //! - [`agent`], [`checkpoint`]: the agent as one value, atomic files and checkpoints.
 //! - [`selection`]: checkpoint selection on validation seeds.
-//! - [`env`]: the gRPC side (StepBatch over many episodes, wire → percept conversion, seeds).
+//! - [`env`](mod@env): the gRPC side (StepBatch over many episodes, wire → percept conversion, seeds).
 //! - [`train`], [`eval`], [`report`], [`metrics`], [`interval`], [`cli`]: the commands.
 
 pub mod agent;

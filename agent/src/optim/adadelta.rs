@@ -1,12 +1,14 @@
 //! AdaDelta (Zeiler 2012, "ADADELTA: an adaptive learning rate method", Algorithm 1), with
 //! the learning-rate multiplier of TensorFlow and PyTorch:
 //!
-//!   E[g²]_t  = ρ E[g²]_{t−1} + (1 − ρ) g_t²
-//!   Δx_t     = −√(E[Δx²]_{t−1} + ε) / √(E[g²]_t + ε) · g_t
-//!   E[Δx²]_t = ρ E[Δx²]_{t−1} + (1 − ρ) Δx_t²
-//!   x_{t+1}  = x_t + lr · Δx_t
+//! ```text
+//! E[g²]_t  = ρ E[g²]_{t−1} + (1 − ρ) g_t²
+//! Δx_t     = −√(E[Δx²]_{t−1} + ε) / √(E[g²]_t + ε) · g_t
+//! E[Δx²]_t = ρ E[Δx²]_{t−1} + (1 − ρ) Δx_t²
+//! x_{t+1}  = x_t + lr · Δx_t
+//! ```
 //!
-//! E[Δx²] accumulates the unscaled Δx, as both frameworks do. The belief model of Table 2 uses
+//! `E[Δx²]` accumulates the unscaled Δx, as both frameworks do. The belief model of Table 2 uses
 //! it with lr = 5e-5.
 
 use anyhow::Result;
