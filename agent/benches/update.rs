@@ -6,8 +6,8 @@
 //!   cargo bench -p explorer-agent --bench update -- [--seconds S] [--rounds N] [--threads T]
 //!
 //! Each round measures DDPG (with the belief model on, so the state width is the preset's, on
-//! one thread and on two, then off on one) and then the ELBO update, for S seconds each; the figures are printed per round
-//! and as min–max over the rounds.
+//! one thread and on two, then off on one) and then the ELBO update, for S seconds each; the
+//! figures are printed per round and as min–max over the rounds.
 
 use explorer_agent::agent::Agent;
 use explorer_agent::belief::{BeliefFilter, Percept, SequenceMemory, SequenceRecorder};
@@ -124,12 +124,7 @@ fn main() {
         belief: false,
         ..AgentConfig::tuned()
     };
-    let torch_threads = threads as i32;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(1)
-        .start_handler(move |_| tch::set_num_threads(torch_threads))
-        .build()
-        .expect("a second thread");
+    let pool = explorer_agent::train::learner_thread().expect("a second thread");
     let mut on_rates = Vec::new();
     let mut beside_rates = Vec::new();
     let mut off_rates = Vec::new();

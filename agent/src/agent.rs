@@ -174,6 +174,20 @@ impl Agent {
 }
 
 #[cfg(test)]
+impl Agent {
+    /// A `tuned` agent with an 8-unit LSTM, torch seeded with `seed` first: the small agent
+    /// of the tests that need a whole one.
+    pub(crate) fn small_tuned(seed: i64) -> Agent {
+        tch::manual_seed(seed);
+        let cfg = AgentConfig {
+            lstm_hidden: 8,
+            ..AgentConfig::tuned()
+        };
+        Agent::new(cfg, Device::Cpu).unwrap()
+    }
+}
+
+#[cfg(test)]
 mod tests {
     use super::*;
     use crate::belief::{BeliefFilter, Percept};
@@ -248,10 +262,7 @@ mod tests {
 
     #[test]
     fn loading_a_truncated_checkpoint_is_an_error() {
-        tch::manual_seed(6);
-        let mut cfg = AgentConfig::tuned();
-        cfg.lstm_hidden = 8;
-        let agent = Agent::new(cfg, Device::Cpu).unwrap();
+        let agent = Agent::small_tuned(6);
         let dir = std::env::temp_dir().join(format!("explorer-agent-torn-{}", std::process::id()));
         let _ = fs::remove_dir_all(&dir);
         fs::create_dir_all(&dir).unwrap();

@@ -78,13 +78,13 @@ pub struct Ddpg {
     /// The critic as it was before the update's critic step, which the actor step reads: a
     /// copy, so that the two steps share no tensor and may run on two threads.
     critic_before: Critic,
-    /// (the copy's buffer, the critic's buffer).
-    critic_before_pair: (Tensor, Tensor),
+    /// The copy's buffer, element for element beside the critic's (`critic_opt.flat()`).
+    critic_before_flat: Tensor,
     /// (target variable, its source) of both nets, for Eq. 12.
     target_pairs: Vec<(Tensor, Tensor)>,
-    /// (γ, reward scale) of the critic's TD target.
-    td: (f64, f64),
+    gamma: f64,
     soft_update: f64,
+    reward_scale: f64,
 }
 
 impl Ddpg {
@@ -121,16 +121,22 @@ impl Ddpg {
         // Each target in one buffer too, in the same name order as its source's, so that
         // Eq. 12 is one op per network.
         let target_pairs = vec![
-            target_pair(&actor_target_vs, &actor_opt)?,
-            target_pair(&critic_target_vs, &critic_opt)?,
+            (
+                buffer_beside(&actor_target_vs, &actor_opt)?,
+                actor_opt.flat().shallow_clone(),
+            ),
+            (
+                buffer_beside(&critic_target_vs, &critic_opt)?,
+                critic_opt.flat().shallow_clone(),
+            ),
         ];
         let critic_before_vs = nn::VarStore::new(device);
         let critic_before = Critic::new(&critic_before_vs, d, cfg.critic_hidden);
-        let critic_before_pair = target_pair(&critic_before_vs, &critic_opt)?;
+        let critic_before_flat = buffer_beside(&critic_before_vs, &critic_opt)?;
         Ok(Ddpg {
             target_pairs,
             critic_before,
-            critic_before_pair,
+            critic_before_flat,
             actor_opt,
             critic_opt,
             actor_vs,
@@ -141,8 +147,9 @@ impl Ddpg {
             critic,
             actor_target,
             critic_target,
-            td: (cfg.gamma, cfg.reward_scale),
+            gamma: cfg.gamma,
             soft_update: cfg.soft_update,
+            reward_scale: cfg.reward_scale,
         })
     }
 
@@ -186,9 +193,11 @@ impl Ddpg {
     /// The two steps' networks, borrowed apart, after the critic is copied into the one the
     /// actor step reads.
     fn steps(&mut self) -> (ActorStep<'_>, CriticStep<'_>) {
-        let (before, critic) = &self.critic_before_pair;
-        tch::no_grad(|| before.shallow_clone().copy_(critic));
-        let (gamma, reward_scale) = self.td;
+        tch::no_grad(|| {
+            self.critic_before_flat
+                .shallow_clone()
+                .copy_(self.critic_opt.flat())
+        });
         (
             ActorStep {
                 actor: &mut self.actor,
@@ -200,8 +209,8 @@ impl Ddpg {
                 opt: &mut self.critic_opt,
                 actor_target: &mut self.actor_target,
                 critic_target: &mut self.critic_target,
-                gamma,
-                reward_scale,
+                gamma: self.gamma,
+                reward_scale: self.reward_scale,
             },
         )
     }
@@ -306,9 +315,10 @@ pub fn soft_update(pairs: &[(Tensor, Tensor)], sigma: f64) {
     });
 }
 
-/// The target's parameters moved into one buffer, beside its source's buffer: the two hold
-/// the same names in the same order, so element k of one is element k of the other.
-fn target_pair(target: &nn::VarStore, source: &Adam) -> Result<(Tensor, Tensor)> {
+/// The parameters of `target` (a target or copy of `source`'s network) moved into one buffer
+/// laid out like `source`'s: the two hold the same names in the same order, so element k of
+/// one is element k of the other.
+fn buffer_beside(target: &nn::VarStore, source: &Adam) -> Result<Tensor> {
     let params = named_parameters(target);
     let names = |p: &[(String, Tensor)]| {
         p.iter()
@@ -318,10 +328,7 @@ fn target_pair(target: &nn::VarStore, source: &Adam) -> Result<(Tensor, Tensor)>
     if names(&params) != names(source.parameters()) {
         anyhow::bail!("a target network's variables differ from its source's");
     }
-    Ok((
-        crate::optim::flatten(&params),
-        source.flat().shallow_clone(),
-    ))
+    Ok(crate::optim::flatten(&params))
 }
 
 #[cfg(test)]
@@ -461,22 +468,12 @@ mod tests {
         let (cfg, mut sequential) = tuned_without_belief(7);
         let mut beside = twin(&cfg, &sequential);
         assert!(same_networks(&sequential, &beside));
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(1)
-            .build()
-            .unwrap();
+        let pool = crate::train::learner_thread().unwrap();
         for k in 0..20 {
             let state = Tensor::rand([32, cfg.ddpg_state_dim()], (Kind::Float, Device::Cpu));
-            let b = batch_from(&state, &random_actions(32), k as f64 * 0.1 - 1.0);
-            let beside_b = Transitions {
-                state: b.state.shallow_clone(),
-                action: b.action.shallow_clone(),
-                reward: b.reward.shallow_clone(),
-                next_state: b.next_state.shallow_clone(),
-                terminated: b.terminated.shallow_clone(),
-            };
-            let one = sequential.update(&b);
-            let two = beside.update_beside(beside_b, &pool);
+            let (action, reward) = (random_actions(32), k as f64 * 0.1 - 1.0);
+            let one = sequential.update(&batch_from(&state, &action, reward));
+            let two = beside.update_beside(batch_from(&state, &action, reward), &pool);
             assert_eq!(one, two, "losses of update {k}");
             assert!(same_networks(&sequential, &beside), "networks after {k}");
         }

@@ -388,10 +388,7 @@ mod tests {
     /// beside this one may draw from it too, so that is all a test can ask of it).
     #[test]
     fn noisy_acting_repeats_whatever_torchs_generator_holds() {
-        tch::manual_seed(11);
-        let mut cfg = AgentConfig::tuned();
-        cfg.lstm_hidden = 8;
-        let agent = Agent::new(cfg, Device::Cpu).unwrap();
+        let agent = Agent::small_tuned(11);
         let sensed = |step: usize| Sensed {
             percept: Percept {
                 obs: std::array::from_fn(|k| ((k + step) as f32 * 0.3).sin()),

@@ -190,8 +190,9 @@ struct Learner {
     critic_beside: bool,
 }
 
-/// The learner's second thread, with the caller's torch intra-op thread count.
-fn learner_thread() -> Result<rayon::ThreadPool> {
+/// The learner's second thread, with the caller's torch intra-op thread count (the update
+/// bench measures on one like it).
+pub fn learner_thread() -> Result<rayon::ThreadPool> {
     let torch_threads = tch::get_num_threads();
     rayon::ThreadPoolBuilder::new()
         .num_threads(1)
@@ -486,7 +487,8 @@ impl Learner {
 }
 
 /// A replay batch with its first `k` (> 0) rows replaced by one-step rollouts of the learned
-/// generative `model` from the replayed latent states (torch's generator draws their noise).
+/// generative `model` from the replayed latent states; `rng` draws the rows and the noise of
+/// their actions.
 fn imagined_batch(
     ddpg: &Ddpg,
     model: &BeliefModel,
@@ -499,8 +501,7 @@ fn imagined_batch(
     let b = replay.sample(batch_size, rng);
     tch::no_grad(|| {
         let s = b.state.narrow(0, 0, k);
-        let mu = ddpg.act(&s);
-        let a = (&mu + mu.randn_like() * sigma).clamp(-1.0, 1.0);
+        let a = perturb(&ddpg.act(&s), sigma, rng);
         let s2 = model.transition(&s, &a).mean;
         let r = model.reward(&s2).mean;
         let real = |t: &Tensor| t.narrow(0, k, batch_size as i64 - k);
