@@ -7,7 +7,7 @@ use tch::nn::{self, Module};
 use tch::{Device, Kind, Tensor};
 
 use crate::config::{AgentConfig, ACTION_DIM};
-use crate::mlp::Mlp2;
+use crate::mlp::{Mlp2, Mlp2Grads};
 use crate::optim::{named_parameters, Adam, Optimizer};
 use crate::replay::Transitions;
 
@@ -75,6 +75,9 @@ pub struct Ddpg {
     critic_target: Critic,
     actor_opt: Adam,
     critic_opt: Adam,
+    /// Where each step's hand-written backward pass writes its gradient.
+    actor_grads: Mlp2Grads,
+    critic_grads: Mlp2Grads,
     /// The critic as it was before the update's critic step, which the actor step reads: a
     /// copy, so that the two steps share no tensor and may run on two threads.
     critic_before: Critic,
@@ -134,6 +137,8 @@ impl Ddpg {
         let critic_before = Critic::new(&critic_before_vs, d, cfg.critic_hidden);
         let critic_before_flat = buffer_beside(&critic_before_vs, &critic_opt)?;
         Ok(Ddpg {
+            actor_grads: Mlp2Grads::beside("actor", actor_opt.parameters())?,
+            critic_grads: Mlp2Grads::beside("critic", critic_opt.parameters())?,
             target_pairs,
             critic_before,
             critic_before_flat,
@@ -167,7 +172,7 @@ impl Ddpg {
     /// ascends the critic as it was before this update's critic step (docs/agent.md Sec. 3,
     /// "Actor and critic side by side"), so the two steps depend on nothing the other writes.
     pub fn update(&mut self, b: &Transitions) -> DdpgLosses {
-        let (actor_nets, critic_nets) = self.steps();
+        let (actor_nets, critic_nets) = self.steps(&b.state);
         let actor = actor_nets.step(&b.state);
         let critic = critic_nets.step(b);
         self.soft_update_targets();
@@ -178,7 +183,7 @@ impl Ddpg {
     /// this one: the same arithmetic on the same values, so the same result, bit for bit.
     pub fn update_beside(&mut self, b: Transitions, pool: &rayon::ThreadPool) -> DdpgLosses {
         let state = b.state.shallow_clone();
-        let (actor_nets, critic_nets) = self.steps();
+        let (actor_nets, critic_nets) = self.steps(&state);
         let mut critic = f64::NAN;
         let out = &mut critic;
         let actor = pool.in_place_scope(|scope| {
@@ -191,22 +196,28 @@ impl Ddpg {
     }
 
     /// The two steps' networks, borrowed apart, after the critic is copied into the one the
-    /// actor step reads.
-    fn steps(&mut self) -> (ActorStep<'_>, CriticStep<'_>) {
-        tch::no_grad(|| {
+    /// actor step reads, and the part of the critic's first layer that both steps' passes
+    /// share: the one from the batch's `state`, whose actions differ (docs/agent.md Sec. 3).
+    fn steps(&mut self, state: &Tensor) -> (ActorStep<'_>, CriticStep<'_>) {
+        let lead = tch::no_grad(|| {
             self.critic_before_flat
                 .shallow_clone()
-                .copy_(self.critic_opt.flat())
+                .copy_(self.critic_opt.flat());
+            self.critic_before.net.leading_part(state)
         });
         (
             ActorStep {
                 actor: &mut self.actor,
                 opt: &mut self.actor_opt,
+                grads: &mut self.actor_grads,
                 critic: &mut self.critic_before,
+                lead: lead.shallow_clone(),
             },
             CriticStep {
                 critic: &mut self.critic,
                 opt: &mut self.critic_opt,
+                grads: &mut self.critic_grads,
+                lead,
                 actor_target: &mut self.actor_target,
                 critic_target: &mut self.critic_target,
                 gamma: self.gamma,
@@ -259,30 +270,50 @@ impl Ddpg {
 // The networks of the two steps of an update. Each holds `&mut`s, even of what it only
 // reads, so that it may go to another thread: a tensor is `Send` but not `Sync`.
 
-/// Eq. 13's step: the actor, its optimizer, and the critic as it was before the update.
+/// Eq. 13's step: the actor, its optimizer and gradient, and the critic as it was before
+/// the update.
 struct ActorStep<'a> {
     actor: &'a mut Actor,
     opt: &'a mut Adam,
+    grads: &'a mut Mlp2Grads,
     critic: &'a mut Critic,
+    /// The critic's first layer from the states ([`Mlp2::leading_part`]).
+    lead: Tensor,
 }
 
 impl ActorStep<'_> {
     /// One Adam step of the actor up the gradient of mean Q(S, μ(S)) (the critic's weights
-    /// get no gradient). Returns the loss, −mean Q.
+    /// get no gradient), back-propagated by hand (docs/agent.md Sec. 3). Returns the loss,
+    /// −mean Q.
     fn step(self, state: &Tensor) -> f64 {
-        let loss = -self
-            .critic
-            .forward(state, &self.actor.forward(state))
-            .mean(Kind::Float);
-        self.opt.minimize(&loss, 0.0);
-        loss.double_value(&[])
+        tch::no_grad(|| {
+            let a = self.actor.net.forward_kept(state);
+            let mu = a.output.tanh();
+            let c = self.critic.net.forward_kept_after(&self.lead, &mu);
+            let (b, d) = (state.size()[0], state.size()[1]);
+            // ∂L/∂Q = −1/B, the same for every row (one row, broadcast), through the critic
+            // to its action columns, then through tanh.
+            let dq = Tensor::full([1, 1], -1.0 / b as f64, (Kind::Float, state.device()));
+            let dmu = self
+                .critic
+                .net
+                .input_gradient(&c.hidden, &dq, d, ACTION_DIM);
+            let dpre = Tensor::tanh_backward(&dmu, &mu);
+            self.actor.net.backward(state, &a.hidden, &dpre, self.grads);
+            self.opt.apply_flat(&self.grads.flat);
+            -c.output.mean(Kind::Float).double_value(&[])
+        })
     }
 }
 
-/// Eq. 14's step: the critic, its optimizer, and the two targets of its TD target.
+/// Eq. 14's step: the critic, its optimizer and gradient, and the two targets of its TD
+/// target.
 struct CriticStep<'a> {
     critic: &'a mut Critic,
     opt: &'a mut Adam,
+    grads: &'a mut Mlp2Grads,
+    /// The critic's first layer from the states ([`Mlp2::leading_part`]).
+    lead: Tensor,
     actor_target: &'a mut Actor,
     critic_target: &'a mut Critic,
     gamma: f64,
@@ -291,18 +322,25 @@ struct CriticStep<'a> {
 
 impl CriticStep<'_> {
     /// One Adam step of the critic down the mean squared TD error, with the target
-    /// y = scale·R + (1 − terminated)·γ·Q'(S', μ'(S')). Returns the loss.
+    /// y = scale·R + (1 − terminated)·γ·Q'(S', μ'(S')), back-propagated by hand. Returns the
+    /// loss.
     fn step(self, b: &Transitions) -> f64 {
-        let target: Tensor = tch::no_grad(|| {
+        tch::no_grad(|| {
             let next_q = self
                 .critic_target
                 .forward(&b.next_state, &self.actor_target.forward(&b.next_state));
-            &b.reward * self.reward_scale + (1.0 - &b.terminated) * next_q * self.gamma
-        });
-        let q = self.critic.forward(&b.state, &b.action);
-        let loss = (q - target).square().mean(Kind::Float);
-        self.opt.minimize(&loss, 0.0);
-        loss.double_value(&[])
+            let target: Tensor =
+                &b.reward * self.reward_scale + (1.0 - &b.terminated) * next_q * self.gamma;
+            let c = self.critic.net.forward_kept_after(&self.lead, &b.action);
+            let err: Tensor = c.output - target;
+            let loss = err.square().mean(Kind::Float).double_value(&[]);
+            // ∂L/∂Q = 2 (Q − y) / B.
+            let dq = err * (2.0 / b.state.size()[0] as f64);
+            let x = Tensor::cat(&[&b.state, &b.action], 1);
+            self.critic.net.backward(&x, &c.hidden, &dq, self.grads);
+            self.opt.apply_flat(&self.grads.flat);
+            loss
+        })
     }
 }
 
@@ -500,6 +538,60 @@ mod tests {
         one.update(&next);
         two.update(&next);
         assert!(!one.act(&state).equal(&two.act(&state)));
+    }
+
+    /// The gradients of the critic's loss (Eq. 14) and the actor's (Eq. 13), by autograd,
+    /// flattened in each optimizer's order.
+    fn autograd_gradients(d: &Ddpg, b: &Transitions) -> (Tensor, Tensor) {
+        let target: Tensor = tch::no_grad(|| {
+            let next_q = d
+                .critic_target
+                .forward(&b.next_state, &d.actor_target.forward(&b.next_state));
+            &b.reward * d.reward_scale + (1.0 - &b.terminated) * next_q * d.gamma
+        });
+        let grads = |loss: &Tensor, opt: &Adam| {
+            let params: Vec<&Tensor> = opt.parameters().iter().map(|(_, p)| p).collect();
+            let g = Tensor::run_backward(&[loss], &params, false, false);
+            let parts: Vec<Tensor> = g.iter().map(|g| g.reshape([-1])).collect();
+            Tensor::cat(&parts, 0)
+        };
+        let critic_loss = (d.critic.forward(&b.state, &b.action) - target)
+            .square()
+            .mean(Kind::Float);
+        let actor_loss = -d
+            .critic
+            .forward(&b.state, &d.actor.forward(&b.state))
+            .mean(Kind::Float);
+        (
+            grads(&critic_loss, &d.critic_opt),
+            grads(&actor_loss, &d.actor_opt),
+        )
+    }
+
+    /// The hand-written backward passes give autograd's gradients, to rounding, with the
+    /// ReLUs active and inactive, at every level of the batch's rewards.
+    #[test]
+    fn the_hand_written_gradients_are_autograds() {
+        let (cfg, mut ddpg) = tuned_without_belief(11);
+        for k in 0..3 {
+            let state = Tensor::randn([64, cfg.ddpg_state_dim()], (Kind::Float, Device::Cpu));
+            let mut b = batch_from(&state, &random_actions(64), k as f64 - 1.0);
+            b.terminated = Tensor::rand([64, 1], (Kind::Float, Device::Cpu)).round();
+            let (critic, actor) = autograd_gradients(&ddpg, &b);
+            ddpg.update(&b);
+            for (name, by_hand, reference) in [
+                ("critic", &ddpg.critic_grads.flat, &critic),
+                ("actor", &ddpg.actor_grads.flat, &actor),
+            ] {
+                let scale = reference.abs().max().double_value(&[]);
+                let err = (by_hand - reference).abs().max().double_value(&[]);
+                assert!(scale > 1e-6, "{name}: a gradient to compare");
+                assert!(
+                    err <= 1e-5 * scale,
+                    "{name} update {k}: {err} against {scale}"
+                );
+            }
+        }
     }
 
     #[test]

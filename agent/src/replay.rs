@@ -23,29 +23,31 @@ pub struct Transitions {
     pub terminated: Tensor,
 }
 
-/// The ring buffer.
+/// The fields of a stored transition, in the order of a row, with their checkpoint names.
+const FIELDS: [&str; 5] = ["state", "action", "reward", "next_state", "terminated"];
+
+/// The ring buffer. Each transition is one row of one tensor, S | A | R | S' | terminated, so
+/// that a batch is one gather (docs/agent.md Sec. 3) and its fields are views of it.
 #[derive(Debug)]
 pub struct ReplayBuffer {
     ring: TensorRing,
+    /// The width of each field in a row, in [`FIELDS`] order.
+    widths: [i64; 5],
 }
 
 impl ReplayBuffer {
     /// Room for `capacity` transitions of states of width `state_dim`.
     pub fn new(capacity: usize, state_dim: i64, action_dim: i64, device: Device) -> ReplayBuffer {
         let c = capacity as i64;
-        let z = |w: i64| Tensor::zeros([c, w], (Kind::Float, device));
+        let widths = [state_dim, action_dim, 1, state_dim, 1];
+        let row: i64 = widths.iter().sum();
         ReplayBuffer {
             ring: TensorRing::new(
                 "replay",
                 c,
-                vec![
-                    ("state", z(state_dim), 0),
-                    ("action", z(action_dim), 0),
-                    ("reward", z(1), 0),
-                    ("next_state", z(state_dim), 0),
-                    ("terminated", z(1), 0),
-                ],
+                vec![("rows", Tensor::zeros([c, row], (Kind::Float, device)), 0)],
             ),
+            widths,
         }
     }
 
@@ -66,17 +68,22 @@ impl ReplayBuffer {
 
     /// Appends a batch of `k` transitions, overwriting the oldest when full.
     pub fn push(&mut self, t: &Transitions) {
-        self.ring
-            .push(&[&t.state, &t.action, &t.reward, &t.next_state, &t.terminated]);
+        let row = Tensor::cat(
+            &[&t.state, &t.action, &t.reward, &t.next_state, &t.terminated],
+            1,
+        );
+        self.ring.push(&[&row]);
     }
 
-    /// `batch` transitions drawn uniformly with replacement by `rng`.
+    /// `batch` transitions drawn uniformly with replacement by `rng`: one gather of rows,
+    /// whose fields are views.
     pub fn sample(&self, batch: usize, rng: &mut impl rand::Rng) -> Transitions {
-        let [state, action, reward, next_state, terminated]: [Tensor; 5] = self
+        let rows = self
             .ring
             .sample(batch, rng)
-            .try_into()
-            .expect("five columns");
+            .pop()
+            .expect("one column of rows");
+        let [state, action, reward, next_state, terminated] = self.fields(&rows);
         Transitions {
             state,
             action,
@@ -86,13 +93,144 @@ impl ReplayBuffer {
         }
     }
 
-    /// The buffer's tensors and counters, named, for a checkpoint.
+    /// The fields of `rows`, views in [`FIELDS`] order.
+    fn fields(&self, rows: &Tensor) -> [Tensor; 5] {
+        let mut start = 0;
+        self.widths.map(|w| {
+            let v = rows.narrow(1, start, w);
+            start += w;
+            v
+        })
+    }
+
+    /// The buffer's tensors and counters, named, for a checkpoint: each field as a tensor of
+    /// its own (`replay.state`, …, as before rows were one tensor), and the counters.
     pub fn state(&self) -> Vec<(String, Tensor)> {
-        self.ring.state()
+        let rows = self.ring.column(0);
+        let mut out: Vec<(String, Tensor)> = FIELDS
+            .iter()
+            .zip(self.fields(rows))
+            .map(|(name, v)| (format!("replay.{name}"), v.contiguous()))
+            .collect();
+        out.extend(
+            self.ring
+                .state()
+                .into_iter()
+                .filter(|(name, _)| name.as_str() != "replay.rows"),
+        );
+        out
     }
 
     /// Restores [`ReplayBuffer::state`].
     pub fn load_state(&mut self, named: &HashMap<String, Tensor>) -> Result<()> {
-        self.ring.load_state(named)
+        let rows = self.ring.column(0);
+        for (name, mut view) in FIELDS.iter().zip(self.fields(rows)) {
+            crate::optim::restore_into(named, &format!("replay.{name}"), &mut view)?;
+        }
+        // The ring restores its counters; its rows, just written field by field, are given
+        // as themselves (a copy onto itself is none).
+        let mut rest: HashMap<String, Tensor> = HashMap::new();
+        rest.insert("replay.rows".into(), rows.shallow_clone());
+        if let Some(c) = named.get("replay.counters") {
+            rest.insert("replay.counters".into(), c.shallow_clone());
+        }
+        self.ring.load_state(&rest)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn transitions(k: i64, base: f64) -> Transitions {
+        let f = (Kind::Float, Device::Cpu);
+        let col = |w: i64, offset: f64| {
+            (Tensor::arange(k * w, f).view([k, w]) + base + offset).to_kind(Kind::Float)
+        };
+        Transitions {
+            state: col(3, 0.0),
+            action: col(2, 100.0),
+            reward: col(1, 200.0),
+            next_state: col(3, 300.0),
+            terminated: col(1, 400.0),
+        }
+    }
+
+    /// Every sampled row is a stored transition, field for field, whatever rows are drawn.
+    #[test]
+    fn a_sampled_row_is_a_stored_transition_field_for_field() {
+        let mut r = ReplayBuffer::new(8, 3, 2, Device::Cpu);
+        r.push(&transitions(5, 0.0));
+        assert_eq!(r.len(), 5);
+        let b = r.sample(32, &mut rand_pcg::Pcg64Mcg::new(3));
+        assert_eq!(b.state.size(), [32, 3]);
+        assert_eq!(
+            (b.action.size(), b.reward.size()),
+            (vec![32, 2], vec![32, 1])
+        );
+        assert_eq!(
+            (b.next_state.size(), b.terminated.size()),
+            (vec![32, 3], vec![32, 1])
+        );
+        // Row i of `transitions` has state 3i, 3i+1, 3i+2; the other fields follow from it.
+        let s = Vec::<f32>::try_from(b.state.contiguous().view([-1])).unwrap();
+        let a = Vec::<f32>::try_from(b.action.contiguous().view([-1])).unwrap();
+        let rw = Vec::<f32>::try_from(b.reward.contiguous().view([-1])).unwrap();
+        let s2 = Vec::<f32>::try_from(b.next_state.contiguous().view([-1])).unwrap();
+        let d = Vec::<f32>::try_from(b.terminated.contiguous().view([-1])).unwrap();
+        let mut drawn = std::collections::BTreeSet::new();
+        for j in 0..32 {
+            let i = s[3 * j] / 3.0;
+            assert!(i == i.floor() && (0.0..5.0).contains(&i), "{i}");
+            drawn.insert(i as i64);
+            assert_eq!(
+                &s[3 * j..3 * j + 3],
+                [3.0 * i, 3.0 * i + 1.0, 3.0 * i + 2.0]
+            );
+            assert_eq!(&a[2 * j..2 * j + 2], [2.0 * i + 100.0, 2.0 * i + 101.0]);
+            assert_eq!(rw[j], i + 200.0);
+            assert_eq!(s2[3 * j], 3.0 * i + 300.0);
+            assert_eq!(d[j], i + 400.0);
+        }
+        assert!(drawn.len() > 1, "draws differ");
+    }
+
+    /// A checkpoint holds each field as its own tensor under the names it had before the
+    /// rows were one tensor, and a round trip restores rows and counters.
+    #[test]
+    fn a_checkpoint_keeps_the_field_names_and_restores_rows_and_counters() {
+        let mut r = ReplayBuffer::new(4, 3, 2, Device::Cpu);
+        r.push(&transitions(6, 0.5));
+        let named: HashMap<String, Tensor> = r.state().into_iter().collect();
+        let mut keys: Vec<&str> = named.keys().map(String::as_str).collect();
+        keys.sort_unstable();
+        assert_eq!(
+            keys,
+            [
+                "replay.action",
+                "replay.counters",
+                "replay.next_state",
+                "replay.reward",
+                "replay.state",
+                "replay.terminated"
+            ]
+        );
+        assert_eq!(named["replay.state"].size(), [4, 3]);
+        let mut back = ReplayBuffer::new(4, 3, 2, Device::Cpu);
+        back.load_state(&named).unwrap();
+        assert_eq!(back.len(), 4);
+        assert!(back.ring.column(0).equal(r.ring.column(0)));
+        // The next push lands where the original's would.
+        r.push(&transitions(1, 9.0));
+        back.push(&transitions(1, 9.0));
+        assert!(back.ring.column(0).equal(r.ring.column(0)));
+        // A field of the wrong width is named in the error.
+        let mut bad = named;
+        bad.insert(
+            "replay.action".into(),
+            Tensor::zeros([4, 3], (Kind::Float, Device::Cpu)),
+        );
+        let err = back.load_state(&bad).unwrap_err().to_string();
+        assert!(err.contains("replay.action"), "{err}");
     }
 }

@@ -5,22 +5,27 @@
 
 use anyhow::{Context, Result};
 use std::collections::HashMap;
+use std::ops::Range;
 use tch::Tensor;
 
 use super::{restore_into, Optimizer};
 
-/// Adam over a set of named parameters, held in one flat buffer ([`super::flatten`]) so that
-/// an update is eight tensor ops in all, not eight per parameter.
+/// Adam over a set of named parameters, held in one flat buffer ([`super::flatten`]). The
+/// moments live in Rust memory and a step is one pass over them: for a DDPG net's 10 000
+/// parameters, eight elementwise tensor ops cost more than their arithmetic
+/// (docs/agent.md Sec. 3, "One buffer per network").
 #[derive(Debug)]
 pub struct Adam {
     params: Vec<(String, Tensor)>,
+    /// Each parameter's elements in the buffer.
+    ranges: Vec<Range<usize>>,
     /// The parameters' storage.
     flat: Tensor,
-    m: Tensor,
-    v: Tensor,
-    /// Per-parameter views of `m` and `v` (checkpoint names, and the per-parameter path).
-    m_views: Vec<Tensor>,
-    v_views: Vec<Tensor>,
+    m: Vec<f32>,
+    v: Vec<f32>,
+    /// The parameters and the gradient as read for a step (kept to spare the allocation).
+    x: Vec<f32>,
+    g: Vec<f32>,
     t: u64,
     lr: f64,
     beta1: f64,
@@ -33,12 +38,18 @@ impl Adam {
     /// moved into one buffer (their values and names stay).
     pub fn new(params: Vec<(String, Tensor)>, lr: f64, beta1: f64, beta2: f64, eps: f64) -> Adam {
         let flat = super::flatten(&params);
-        let (m, v) = (flat.zeros_like(), flat.zeros_like());
+        let mut ranges = Vec::with_capacity(params.len());
+        let mut start = 0;
+        for (_, p) in &params {
+            ranges.push(start..start + p.numel());
+            start += p.numel();
+        }
         Adam {
-            m_views: super::views_of(&m, &params),
-            v_views: super::views_of(&v, &params),
-            m,
-            v,
+            m: vec![0.0; start],
+            v: vec![0.0; start],
+            x: vec![0.0; start],
+            g: vec![0.0; start],
+            ranges,
             flat,
             params,
             t: 0,
@@ -53,6 +64,42 @@ impl Adam {
     pub fn flat(&self) -> &Tensor {
         &self.flat
     }
+
+    /// One update from the gradient of the whole buffer, `g`, laid out like [`Adam::flat`].
+    pub fn apply_flat(&mut self, g: &Tensor) {
+        let n = self.g.len();
+        g.copy_data(&mut self.g, n);
+        let whole = 0..n;
+        self.step(std::slice::from_ref(&whole));
+    }
+
+    /// One step of the elements in `ranges`, whose gradient is in `self.g`:
+    ///
+    ///   m ← m + (1 − β₁)(g − m),  v ← v + (1 − β₂)(g² − v),
+    ///   x ← x + (−lr/(1 − β₁ᵗ)) · m / (√v / √(1 − β₂ᵗ) + ε),
+    ///
+    /// the update above with the bias corrections moved onto scalars.
+    fn step(&mut self, ranges: &[Range<usize>]) {
+        self.t += 1;
+        let t = self.t as i32;
+        let c1 = 1.0 - self.beta1.powi(t);
+        let c2 = 1.0 - self.beta2.powi(t);
+        let (w1, w2) = ((1.0 - self.beta1) as f32, (1.0 - self.beta2) as f32);
+        let (step, root_c2, eps) = ((-self.lr / c1) as f32, c2.sqrt() as f32, self.eps as f32);
+        let n = self.x.len();
+        self.flat.copy_data(&mut self.x, n);
+        for r in ranges {
+            let (x, g) = (&mut self.x[r.clone()], &self.g[r.clone()]);
+            let (m, v) = (&mut self.m[r.clone()], &mut self.v[r.clone()]);
+            for (((x, &g), m), v) in x.iter_mut().zip(g).zip(m).zip(v) {
+                *m += w1 * (g - *m);
+                *v += w2 * (g * g - *v);
+                *x += (*m * step) / (v.sqrt() / root_c2 + eps);
+            }
+        }
+        let x = Tensor::from_slice(&self.x).to_device(self.flat.device());
+        tch::no_grad(|| self.flat.shallow_clone().copy_(&x));
+    }
 }
 
 impl Optimizer for Adam {
@@ -61,52 +108,35 @@ impl Optimizer for Adam {
     }
 
     fn apply(&mut self, grads: &[Tensor]) {
-        self.t += 1;
-        let (b1, b2, eps) = (self.beta1, self.beta2, self.eps);
-        let t = self.t as i32;
-        let c1 = 1.0 - b1.powi(t);
-        let c2 = 1.0 - b2.powi(t);
-        // x ← x − (lr/c1) · m / (√v/√c2 + ε), which is the update above with the bias
-        // corrections moved onto scalars: eight tensor ops on the whole buffer where every
-        // gradient is defined, else eight per parameter that has one.
-        let step = -self.lr / c1;
-        let root_c2 = c2.sqrt();
-        tch::no_grad(|| {
-            if grads.iter().all(Tensor::defined) {
-                let parts: Vec<Tensor> = grads.iter().map(|g| g.reshape([-1])).collect();
-                let g = Tensor::cat(&parts, 0);
-                step_in_place(
-                    &self.flat,
-                    &self.m,
-                    &self.v,
-                    &g,
-                    (b1, b2, eps, step, root_c2),
-                );
-                return;
+        let mut defined = Vec::with_capacity(grads.len());
+        for (r, g) in self.ranges.iter().zip(grads) {
+            if g.defined() {
+                g.copy_data(&mut self.g[r.clone()], r.len());
+                defined.push(r.clone());
             }
-            for (i, ((_, p), g)) in self.params.iter().zip(grads).enumerate() {
-                if g.defined() {
-                    let c = (b1, b2, eps, step, root_c2);
-                    step_in_place(p, &self.m_views[i], &self.v_views[i], g, c);
-                }
-            }
-        });
+        }
+        self.step(&defined);
     }
 
     fn state(&self) -> Vec<(String, Tensor)> {
         let mut out = Vec::with_capacity(2 * self.params.len() + 1);
-        for (i, (name, _)) in self.params.iter().enumerate() {
-            out.push((format!("{name}.m"), self.m_views[i].copy()));
-            out.push((format!("{name}.v"), self.v_views[i].copy()));
+        for ((name, p), r) in self.params.iter().zip(&self.ranges) {
+            let as_param = |x: &[f32]| Tensor::from_slice(x).view(p.size().as_slice());
+            out.push((format!("{name}.m"), as_param(&self.m[r.clone()])));
+            out.push((format!("{name}.v"), as_param(&self.v[r.clone()])));
         }
         out.push(("adam.t".into(), Tensor::from_slice(&[self.t as i64])));
         out
     }
 
     fn load_state(&mut self, named: &HashMap<String, Tensor>) -> Result<()> {
-        for (i, (name, _)) in self.params.iter().enumerate() {
-            restore_into(named, &format!("{name}.m"), &mut self.m_views[i])?;
-            restore_into(named, &format!("{name}.v"), &mut self.v_views[i])?;
+        for ((name, p), r) in self.params.iter().zip(&self.ranges) {
+            for (suffix, dst) in [("m", &mut self.m), ("v", &mut self.v)] {
+                let mut t =
+                    Tensor::zeros(p.size().as_slice(), (tch::Kind::Float, tch::Device::Cpu));
+                restore_into(named, &format!("{name}.{suffix}"), &mut t)?;
+                t.copy_data(&mut dst[r.clone()], r.len());
+            }
         }
         let t = named
             .get("adam.t")
@@ -114,17 +144,6 @@ impl Optimizer for Adam {
         self.t = u64::try_from(t.f_int64_value(&[0])?).context("negative adam.t")?;
         Ok(())
     }
-}
-
-/// One Adam step of `x` with gradient `g` and moments `m`, `v`, in place; `c` is (β₁, β₂, ε,
-/// −lr/(1 − β₁ᵗ), √(1 − β₂ᵗ)).
-fn step_in_place(x: &Tensor, m: &Tensor, v: &Tensor, g: &Tensor, c: (f64, f64, f64, f64, f64)) {
-    let (b1, b2, eps, step, root_c2) = c;
-    let _ = m.shallow_clone().lerp_(g, 1.0 - b1);
-    let _ = v.shallow_clone().lerp_(&g.square(), 1.0 - b2);
-    let mut denom = v.sqrt();
-    let _ = denom.g_div_scalar_(root_c2).g_add_scalar_(eps);
-    let _ = x.shallow_clone().addcdiv_(&(m * step), &denom);
 }
 
 #[cfg(test)]
@@ -161,5 +180,54 @@ mod tests {
         let diff = (&w_ours - &w_ref).abs().max().double_value(&[]);
         assert!(diff < 1e-6, "max difference {diff}");
         assert!(ours.t == 20);
+    }
+
+    /// A checkpoint of the moments and step count, restored into a fresh optimizer over
+    /// the same values, continues the same updates; a parameter without a gradient is left
+    /// alone, its moments too.
+    #[test]
+    fn a_restored_state_continues_the_updates_and_undefined_gradients_skip() {
+        let make = || {
+            let vs = nn::VarStore::new(Device::Cpu);
+            let root = vs.root();
+            let a = root.var_copy("a", &Tensor::from_slice(&[0.5f32, -1.0]));
+            let b = root.var_copy("b", &Tensor::from_slice(&[2.0f32]));
+            let adam = Adam::new(super::super::named_parameters(&vs), 1e-2, 0.9, 0.999, 1e-8);
+            (vs, a, b, adam)
+        };
+        let grads = |k: f32| {
+            [
+                Tensor::from_slice(&[k, -2.0 * k]),
+                Tensor::from_slice(&[3.0 * k]),
+            ]
+        };
+        let (_vs, a, b, mut one) = make();
+        for k in 1..=3 {
+            one.apply(&grads(k as f32));
+        }
+        let named: HashMap<String, Tensor> = one.state().into_iter().collect();
+        let (_vs2, a2, b2, mut two) = make();
+        tch::no_grad(|| {
+            a2.shallow_clone().copy_(&a);
+            b2.shallow_clone().copy_(&b);
+        });
+        two.load_state(&named).unwrap();
+        one.apply(&grads(4.0));
+        two.apply(&grads(4.0));
+        assert!(a.equal(&a2) && b.equal(&b2), "the same fourth step");
+        let b_before = b.copy();
+        one.apply(&[Tensor::from_slice(&[1.0f32, 1.0]), Tensor::new()]);
+        assert!(b.equal(&b_before), "no gradient, no step");
+        let after: HashMap<String, Tensor> = one.state().into_iter().collect();
+        assert!(after["b.m"].equal(&named_after(&two, "b.m")));
+        assert!(!after["a.m"].equal(&named_after(&two, "a.m")));
+    }
+
+    fn named_after(adam: &Adam, key: &str) -> Tensor {
+        adam.state()
+            .into_iter()
+            .find(|(k, _)| k == key)
+            .map(|(_, v)| v)
+            .unwrap()
     }
 }
