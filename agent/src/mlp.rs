@@ -45,7 +45,7 @@ impl Mlp2Grads {
     /// A zeroed gradient buffer for the network under var-store path `prefix` (as in
     /// "actor"), laid out like `params` (an optimizer's named parameters, in its order).
     pub fn beside(prefix: &str, params: &[(String, Tensor)]) -> Result<Mlp2Grads> {
-        let n: i64 = params.iter().map(|(_, p)| p.numel() as i64).sum();
+        let n = crate::optim::ranges_of(params).last().map_or(0, |r| r.end) as i64;
         let flat = params
             .first()
             .map(|(_, p)| Tensor::zeros([n], (p.kind(), p.device())))
@@ -82,9 +82,7 @@ impl Mlp2 {
     /// The forward pass, keeping what [`Mlp2::backward`] needs. Call it under
     /// `tch::no_grad`: the hand-written backward pass needs no autograd graph.
     pub fn forward_kept(&self, x: &Tensor) -> Pass {
-        let hidden = x.linear(&self.hidden.ws, self.hidden.bs.as_ref()).relu();
-        let output = hidden.linear(&self.output.ws, self.output.bs.as_ref());
-        Pass { hidden, output }
+        self.pass_from(x.linear(&self.hidden.ws, self.hidden.bs.as_ref()))
     }
 
     /// The first layer's pre-activation from the input's leading columns alone,
@@ -100,9 +98,12 @@ impl Mlp2 {
     pub fn forward_kept_after(&self, leading: &Tensor, rest: &Tensor) -> Pass {
         let w = rest.size()[1];
         let k = self.hidden.ws.size()[1] - w;
-        let hidden = leading
-            .addmm(rest, &self.hidden.ws.narrow(1, k, w).tr())
-            .relu();
+        self.pass_from(leading.addmm(rest, &self.hidden.ws.narrow(1, k, w).tr()))
+    }
+
+    /// The pass from the first layer's pre-activation z: h = relu(z), y = h W₂ᵀ + b₂.
+    fn pass_from(&self, z: Tensor) -> Pass {
+        let hidden = z.relu();
         let output = hidden.linear(&self.output.ws, self.output.bs.as_ref());
         Pass { hidden, output }
     }

@@ -16,7 +16,7 @@ use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::Duration;
 
-use common::{small_config, temp_dir, ServerProcess};
+use common::{quiet_settings, small_config, temp_dir, ServerProcess};
 
 /// A server process (the agent's commands run their own runtime, blocking).
 fn server() -> ServerProcess {
@@ -35,23 +35,14 @@ fn train_resume_evaluate_and_report_through_the_server() {
     };
     let run_dir = temp_dir("e2e-run");
     let mut settings = TrainSettings {
-        server: addr.clone(),
-        spec,
-        cfg: small_config(),
-        run_dir: run_dir.clone(),
-        seed: 3,
-        max_time: None,
-        max_episodes: None,
         max_steps: Some(1_200),
-        checkpoint_every: Duration::from_secs(3600),
         progress_every: Duration::from_millis(200),
-        resume: false,
-        verbose: false,
         validation: Some(Validation {
             every: Duration::from_secs(3600),
             episodes: 16,
             noise: 0.05,
         }),
+        ..quiet_settings(&server, spec, small_config(), run_dir.clone(), 3)
     };
     let first = train(&settings, Arc::new(AtomicBool::new(false))).unwrap();
     assert_eq!(first.stopped_by, "step budget");
@@ -187,6 +178,11 @@ fn paper_preset_ablation_and_belief_inputs_train_through_the_server() {
     off.belief = false;
     let mut oa = small_config();
     oa.belief_inputs = explorer_agent::config::BeliefInputs::Oa;
+    let d1 = EpisodeSpec {
+        level: Level::D1,
+        rule_set: RuleSet::Physical,
+        step_limit: Some(40),
+    };
     for (name, mut cfg) in [("paper", paper), ("off", off), ("oa", oa)] {
         cfg.parallel_episodes = 8;
         cfg.lstm_hidden = cfg.lstm_hidden.min(32);
@@ -199,23 +195,8 @@ fn paper_preset_ablation_and_belief_inputs_train_through_the_server() {
         let run_dir = temp_dir(&format!("e2e-{name}"));
         let summary = train(
             &TrainSettings {
-                server: format!("http://{}", server.addr),
-                spec: EpisodeSpec {
-                    level: Level::D1,
-                    rule_set: RuleSet::Physical,
-                    step_limit: Some(40),
-                },
-                cfg,
-                run_dir: run_dir.clone(),
-                seed: 4,
-                max_time: None,
                 max_episodes: Some(24),
-                max_steps: None,
-                checkpoint_every: Duration::from_secs(3600),
-                progress_every: Duration::from_secs(3600),
-                resume: false,
-                verbose: false,
-                validation: None,
+                ..quiet_settings(&server, d1, cfg, run_dir.clone(), 4)
             },
             Arc::new(AtomicBool::new(false)),
         )

@@ -12,7 +12,7 @@ use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::Duration;
 
-use common::{small_config, temp_dir, ServerProcess};
+use common::{quiet_settings, small_config, temp_dir, ServerProcess};
 
 /// A seed gives the same run whether it validates or not, and wherever the validations fall:
 /// the same episodes and, bit for bit, the same networks, optimizers and memories. (Noisy
@@ -23,24 +23,15 @@ fn a_seed_repeats_its_run_whether_or_not_it_validates() {
     let server = ServerProcess::start();
     let run = |name: &str, validation: Option<Validation>| {
         let run_dir = temp_dir(name);
+        let spec = EpisodeSpec {
+            level: Level::D0,
+            rule_set: RuleSet::Paper,
+            step_limit: Some(60),
+        };
         let settings = TrainSettings {
-            server: format!("http://{}", server.addr),
-            spec: EpisodeSpec {
-                level: Level::D0,
-                rule_set: RuleSet::Paper,
-                step_limit: Some(60),
-            },
-            cfg: small_config(),
-            run_dir: run_dir.clone(),
-            seed: 9,
-            max_time: None,
-            max_episodes: None,
             max_steps: Some(1_200),
-            checkpoint_every: Duration::from_secs(3600),
-            progress_every: Duration::from_secs(3600),
-            resume: false,
-            verbose: false,
             validation,
+            ..quiet_settings(&server, spec, small_config(), run_dir.clone(), 9)
         };
         let summary = train(&settings, Arc::new(AtomicBool::new(false))).unwrap();
         let validations = read_jsonl::<ValidationRecord>(&run_dir.join("validation.jsonl"))

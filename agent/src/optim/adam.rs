@@ -38,17 +38,13 @@ impl Adam {
     /// moved into one buffer (their values and names stay).
     pub fn new(params: Vec<(String, Tensor)>, lr: f64, beta1: f64, beta2: f64, eps: f64) -> Adam {
         let flat = super::flatten(&params);
-        let mut ranges = Vec::with_capacity(params.len());
-        let mut start = 0;
-        for (_, p) in &params {
-            ranges.push(start..start + p.numel());
-            start += p.numel();
-        }
+        let ranges = super::ranges_of(&params);
+        let n = flat.numel();
         Adam {
-            m: vec![0.0; start],
-            v: vec![0.0; start],
-            x: vec![0.0; start],
-            g: vec![0.0; start],
+            m: vec![0.0; n],
+            v: vec![0.0; n],
+            x: vec![0.0; n],
+            g: vec![0.0; n],
             ranges,
             flat,
             params,

@@ -35,17 +35,28 @@ pub fn flatten(params: &[(String, Tensor)]) -> Tensor {
     })
 }
 
-/// The slices of `flat` that the parameters' own shapes cut it into, in order: views that
-/// share its storage.
-pub fn views_of(flat: &Tensor, params: &[(String, Tensor)]) -> Vec<Tensor> {
-    let mut offset = 0;
+/// Where each parameter's elements lie in the one buffer of [`flatten`], in order.
+pub fn ranges_of(params: &[(String, Tensor)]) -> Vec<std::ops::Range<usize>> {
+    let mut start = 0;
     params
         .iter()
         .map(|(_, p)| {
-            let n = p.numel() as i64;
-            let v = flat.narrow(0, offset, n).view(p.size().as_slice());
-            offset += n;
-            v
+            let r = start..start + p.numel();
+            start = r.end;
+            r
+        })
+        .collect()
+}
+
+/// The slices of `flat` that the parameters' own shapes cut it into, in order: views that
+/// share its storage.
+pub fn views_of(flat: &Tensor, params: &[(String, Tensor)]) -> Vec<Tensor> {
+    params
+        .iter()
+        .zip(ranges_of(params))
+        .map(|((_, p), r)| {
+            flat.narrow(0, r.start as i64, r.len() as i64)
+                .view(p.size().as_slice())
         })
         .collect()
 }

@@ -2,6 +2,8 @@
 //! agent crate depends on the model and the protocol only, never on the server crate.
 
 use explorer_agent::config::AgentConfig;
+use explorer_agent::env::EpisodeSpec;
+use explorer_agent::train::TrainSettings;
 use std::net::{SocketAddr, TcpListener, TcpStream};
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
@@ -105,4 +107,31 @@ pub fn small_config() -> AgentConfig {
     // Frozen inside a run of 1 200 steps, so that a run resumed after it goes on frozen.
     c.belief_freeze_steps = Some(800);
     c
+}
+
+/// Settings that train `cfg` on `spec` against `server` into `run_dir` from `seed`, with no
+/// budget, validation, resume or output: each test sets what it measures.
+#[allow(dead_code)] // not every test binary uses it
+pub fn quiet_settings(
+    server: &ServerProcess,
+    spec: EpisodeSpec,
+    cfg: AgentConfig,
+    run_dir: PathBuf,
+    seed: u64,
+) -> TrainSettings {
+    TrainSettings {
+        server: format!("http://{}", server.addr),
+        spec,
+        cfg,
+        run_dir,
+        seed,
+        max_time: None,
+        max_episodes: None,
+        max_steps: None,
+        checkpoint_every: Duration::from_secs(3600),
+        progress_every: Duration::from_secs(3600),
+        resume: false,
+        verbose: false,
+        validation: None,
+    }
 }
