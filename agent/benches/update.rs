@@ -1,13 +1,12 @@
 //! Learner throughput without the server (issue 12 item 7): DDPG updates per second for a
-//! preset's networks on replayed batches, on one thread and with the critic step on a second
-//! thread (as training does where that thread is free), and ELBO updates per second; torch
-//! runs one intra-op thread per thread (`--threads T` for T).
+//! preset's networks on replayed batches, on one thread, and ELBO updates per second; torch
+//! runs one intra-op thread (`--threads T` for T).
 //!
 //!   cargo bench -p explorer-agent --bench update -- [--seconds S] [--rounds N] [--threads T]
 //!
-//! Each round measures DDPG (with the belief model on, so the state width is the preset's, on
-//! one thread and on two, then off on one) and then the ELBO update, for S seconds each; the
-//! figures are printed per round and as min–max over the rounds.
+//! Each round measures DDPG (with the belief model on, so the state width is the preset's, then
+//! off) and then the ELBO update, for S seconds each; the figures are printed per round and as
+//! min–max over the rounds, with the target of 2 500 tuned updates/s per core.
 
 use explorer_agent::agent::Agent;
 use explorer_agent::belief::{BeliefFilter, Percept, SequenceMemory, SequenceRecorder};
@@ -42,9 +41,8 @@ fn filled_replay(cfg: &AgentConfig) -> ReplayBuffer {
     r
 }
 
-/// DDPG updates per second on batches sampled from a full replay memory, with the critic
-/// steps on `beside`'s thread where given.
-fn ddpg_rate(cfg: &AgentConfig, seconds: f64, beside: Option<&rayon::ThreadPool>) -> f64 {
+/// DDPG updates per second on batches sampled from a full replay memory.
+fn ddpg_rate(cfg: &AgentConfig, seconds: f64) -> f64 {
     let mut agent = Agent::new(cfg.clone(), Device::Cpu).expect("a valid preset");
     let replay = filled_replay(cfg);
     let until = Duration::from_secs_f64(seconds);
@@ -53,10 +51,7 @@ fn ddpg_rate(cfg: &AgentConfig, seconds: f64, beside: Option<&rayon::ThreadPool>
     let mut n = 0u64;
     while started.elapsed() < until {
         let b = replay.sample(cfg.batch_size, &mut rng);
-        match beside {
-            Some(pool) => agent.ddpg.update_beside(b, pool),
-            None => agent.ddpg.update(&b),
-        };
+        agent.ddpg.update(&b);
         n += 1;
     }
     n as f64 / started.elapsed().as_secs_f64()
@@ -124,34 +119,33 @@ fn main() {
         belief: false,
         ..AgentConfig::tuned()
     };
-    let pool = explorer_agent::train::learner_thread().expect("a second thread");
     let mut on_rates = Vec::new();
-    let mut beside_rates = Vec::new();
     let mut off_rates = Vec::new();
     let mut elbo_rates = Vec::new();
     for round in 1..=rounds {
-        let on = ddpg_rate(&tuned, seconds, None);
-        let beside = ddpg_rate(&tuned, seconds, Some(&pool));
-        let off = ddpg_rate(&off, seconds, None);
+        let on = ddpg_rate(&tuned, seconds);
+        let off = ddpg_rate(&off, seconds);
         let elbo = elbo_rate(&tuned, seconds);
         println!(
-            "round {round}: DDPG updates/s tuned {on:.0} (state {}), critic beside {beside:.0}, \
-             belief off {off:.0}; ELBO updates/s {elbo:.1} (batch {} × {} steps)",
+            "round {round}: DDPG updates/s tuned {on:.0} (state {}), belief off {off:.0}; \
+             ELBO updates/s {elbo:.1} (batch {} × {} steps)",
             tuned.ddpg_state_dim(),
             tuned.belief_batch,
             tuned.bptt_window
         );
         on_rates.push(on);
-        beside_rates.push(beside);
         off_rates.push(off);
         elbo_rates.push(elbo);
     }
     println!(
-        "DDPG updates/s: tuned {} on one thread, {} on two (critic beside); belief off {} ; \
-         ELBO updates/s {}",
+        "DDPG updates/s: tuned {}, belief off {}; ELBO updates/s {}",
         range(&on_rates),
-        range(&beside_rates),
         range(&off_rates),
         range(&elbo_rates)
+    );
+    let per_core = on_rates.iter().copied().fold(f64::INFINITY, f64::min) / threads;
+    println!(
+        "target tuned >= 2500 updates/s per core: {} (slowest round {per_core:.0} per core)",
+        if per_core >= 2500.0 { "met" } else { "NOT met" }
     );
 }

@@ -92,7 +92,8 @@ struct TrainArgs {
     /// Stop after this many finished episodes.
     #[arg(long)]
     episodes: Option<u64>,
-    /// Stop after this many env steps.
+    /// Stop after this many transitions (decisions: env steps where each action is held one
+    /// step, as at D0; see --action-repeat).
     #[arg(long)]
     steps: Option<u64>,
     /// Minutes between checkpoints.
@@ -321,7 +322,7 @@ fn run(cli: Cli) -> Result<()> {
             crate::train::stop_on_ctrl_c(stop.clone());
             let summary = train(&s, stop)?;
             println!(
-                "trained {} episodes, {} env steps in {:.1} min ({}): {:.0} env steps/s, \
+                "trained {} episodes, {} transitions in {:.1} min ({}): {:.0} transitions/s, \
                  {:.1} DDPG updates/s, {:.2} ELBO updates/s; checkpoint {}",
                 summary.progress.episodes_finished,
                 summary.progress.env_steps,

@@ -78,11 +78,6 @@ pub struct Ddpg {
     /// Where each step's hand-written backward pass writes its gradient.
     actor_grads: Mlp2Grads,
     critic_grads: Mlp2Grads,
-    /// The critic as it was before the update's critic step, which the actor step reads: a
-    /// copy, so that the two steps share no tensor and may run on two threads.
-    critic_before: Critic,
-    /// The copy's buffer, element for element beside the critic's (`critic_opt.flat()`).
-    critic_before_flat: Tensor,
     /// (target variable, its source) of both nets, for Eq. 12.
     target_pairs: Vec<(Tensor, Tensor)>,
     gamma: f64,
@@ -125,23 +120,18 @@ impl Ddpg {
         // Eq. 12 is one op per network.
         let target_pairs = vec![
             (
-                buffer_beside(&actor_target_vs, &actor_opt)?,
+                buffer_like(&actor_target_vs, &actor_opt)?,
                 actor_opt.flat().shallow_clone(),
             ),
             (
-                buffer_beside(&critic_target_vs, &critic_opt)?,
+                buffer_like(&critic_target_vs, &critic_opt)?,
                 critic_opt.flat().shallow_clone(),
             ),
         ];
-        let critic_before_vs = nn::VarStore::new(device);
-        let critic_before = Critic::new(&critic_before_vs, d, cfg.critic_hidden);
-        let critic_before_flat = buffer_beside(&critic_before_vs, &critic_opt)?;
         Ok(Ddpg {
             actor_grads: Mlp2Grads::beside("actor", actor_opt.parameters())?,
             critic_grads: Mlp2Grads::beside("critic", critic_opt.parameters())?,
             target_pairs,
-            critic_before,
-            critic_before_flat,
             actor_opt,
             critic_opt,
             actor_vs,
@@ -169,61 +159,64 @@ impl Ddpg {
     }
 
     /// One update of actor (Eq. 13), critic (Eq. 14) and targets (Eq. 12). The actor step
-    /// ascends the critic as it was before this update's critic step (docs/agent.md Sec. 3,
-    /// "Actor and critic side by side"), so the two steps depend on nothing the other writes.
+    /// comes first and ascends the critic as it is before this update's critic step
+    /// (docs/agent.md Sec. 3, "The actor step first"); the part of the critic's first layer
+    /// from the batch's states is the same in both steps' passes and computed once.
     pub fn update(&mut self, b: &Transitions) -> DdpgLosses {
-        let (actor_nets, critic_nets) = self.steps(&b.state);
-        let actor = actor_nets.step(&b.state);
-        let critic = critic_nets.step(b);
+        let lead = tch::no_grad(|| self.critic.net.leading_part(&b.state));
+        let actor = self.actor_step(&b.state, &lead);
+        let critic = self.critic_step(b, &lead);
         self.soft_update_targets();
         DdpgLosses { critic, actor }
     }
 
-    /// [`Ddpg::update`] with the critic step on `pool`'s thread while the actor step runs on
-    /// this one: the same arithmetic on the same values, so the same result, bit for bit.
-    pub fn update_beside(&mut self, b: Transitions, pool: &rayon::ThreadPool) -> DdpgLosses {
-        let state = b.state.shallow_clone();
-        let (actor_nets, critic_nets) = self.steps(&state);
-        let mut critic = f64::NAN;
-        let out = &mut critic;
-        let actor = pool.in_place_scope(|scope| {
-            // The job gets `&mut`s and owned tensors: a tensor is `Send` but not `Sync`.
-            scope.spawn(move |_| *out = critic_nets.step(&b));
-            actor_nets.step(&state)
-        });
-        self.soft_update_targets();
-        DdpgLosses { critic, actor }
+    /// One Adam step of the actor up the gradient of mean Q(S, μ(S)) (the critic's weights
+    /// get no gradient), back-propagated by hand (docs/agent.md Sec. 3); `lead` is the
+    /// critic's first layer from `state` ([`Mlp2::leading_part`]). Returns the loss, −mean Q.
+    fn actor_step(&mut self, state: &Tensor, lead: &Tensor) -> f64 {
+        tch::no_grad(|| {
+            let a = self.actor.net.forward_kept(state);
+            let mu = a.output.tanh();
+            let c = self.critic.net.forward_kept_after(lead, &mu);
+            let (b, d) = (state.size()[0], state.size()[1]);
+            // ∂L/∂Q = −1/B, the same for every row (one row, broadcast), through the critic
+            // to its action columns, then through tanh.
+            let dq = Tensor::full([1, 1], -1.0 / b as f64, (Kind::Float, state.device()));
+            let dmu = self
+                .critic
+                .net
+                .input_gradient(&c.hidden, &dq, d, ACTION_DIM);
+            let dpre = Tensor::tanh_backward(&dmu, &mu);
+            self.actor
+                .net
+                .backward(state, &a.hidden, &dpre, &self.actor_grads);
+            self.actor_opt.apply_flat(&self.actor_grads.flat);
+            -c.output.mean(Kind::Float).double_value(&[])
+        })
     }
 
-    /// The two steps' networks, borrowed apart, after the critic is copied into the one the
-    /// actor step reads, and the part of the critic's first layer that both steps' passes
-    /// share: the one from the batch's `state`, whose actions differ (docs/agent.md Sec. 3).
-    fn steps(&mut self, state: &Tensor) -> (ActorStep<'_>, CriticStep<'_>) {
-        let lead = tch::no_grad(|| {
-            self.critic_before_flat
-                .shallow_clone()
-                .copy_(self.critic_opt.flat());
-            self.critic_before.net.leading_part(state)
-        });
-        (
-            ActorStep {
-                actor: &mut self.actor,
-                opt: &mut self.actor_opt,
-                grads: &mut self.actor_grads,
-                critic: &mut self.critic_before,
-                lead: lead.shallow_clone(),
-            },
-            CriticStep {
-                critic: &mut self.critic,
-                opt: &mut self.critic_opt,
-                grads: &mut self.critic_grads,
-                lead,
-                actor_target: &mut self.actor_target,
-                critic_target: &mut self.critic_target,
-                gamma: self.gamma,
-                reward_scale: self.reward_scale,
-            },
-        )
+    /// One Adam step of the critic down the mean squared TD error, with the target
+    /// y = scale·R + (1 − terminated)·γ·Q'(S', μ'(S')), back-propagated by hand; `lead` as
+    /// for [`Ddpg::actor_step`]. Returns the loss.
+    fn critic_step(&mut self, b: &Transitions, lead: &Tensor) -> f64 {
+        tch::no_grad(|| {
+            let next_q = self
+                .critic_target
+                .forward(&b.next_state, &self.actor_target.forward(&b.next_state));
+            let target: Tensor =
+                &b.reward * self.reward_scale + (1.0 - &b.terminated) * next_q * self.gamma;
+            let c = self.critic.net.forward_kept_after(lead, &b.action);
+            let err: Tensor = c.output - target;
+            let loss = err.square().mean(Kind::Float).double_value(&[]);
+            // ∂L/∂Q = 2 (Q − y) / B.
+            let dq = err * (2.0 / b.state.size()[0] as f64);
+            let x = Tensor::cat(&[&b.state, &b.action], 1);
+            self.critic
+                .net
+                .backward(&x, &c.hidden, &dq, &self.critic_grads);
+            self.critic_opt.apply_flat(&self.critic_grads.flat);
+            loss
+        })
     }
 
     /// Eq. 12: θ' ← σ θ + (1 − σ) θ' for both targets.
@@ -267,83 +260,6 @@ impl Ddpg {
     }
 }
 
-// The networks of the two steps of an update. Each holds `&mut`s, even of what it only
-// reads, so that it may go to another thread: a tensor is `Send` but not `Sync`.
-
-/// Eq. 13's step: the actor, its optimizer and gradient, and the critic as it was before
-/// the update.
-struct ActorStep<'a> {
-    actor: &'a mut Actor,
-    opt: &'a mut Adam,
-    grads: &'a mut Mlp2Grads,
-    critic: &'a mut Critic,
-    /// The critic's first layer from the states ([`Mlp2::leading_part`]).
-    lead: Tensor,
-}
-
-impl ActorStep<'_> {
-    /// One Adam step of the actor up the gradient of mean Q(S, μ(S)) (the critic's weights
-    /// get no gradient), back-propagated by hand (docs/agent.md Sec. 3). Returns the loss,
-    /// −mean Q.
-    fn step(self, state: &Tensor) -> f64 {
-        tch::no_grad(|| {
-            let a = self.actor.net.forward_kept(state);
-            let mu = a.output.tanh();
-            let c = self.critic.net.forward_kept_after(&self.lead, &mu);
-            let (b, d) = (state.size()[0], state.size()[1]);
-            // ∂L/∂Q = −1/B, the same for every row (one row, broadcast), through the critic
-            // to its action columns, then through tanh.
-            let dq = Tensor::full([1, 1], -1.0 / b as f64, (Kind::Float, state.device()));
-            let dmu = self
-                .critic
-                .net
-                .input_gradient(&c.hidden, &dq, d, ACTION_DIM);
-            let dpre = Tensor::tanh_backward(&dmu, &mu);
-            self.actor.net.backward(state, &a.hidden, &dpre, self.grads);
-            self.opt.apply_flat(&self.grads.flat);
-            -c.output.mean(Kind::Float).double_value(&[])
-        })
-    }
-}
-
-/// Eq. 14's step: the critic, its optimizer and gradient, and the two targets of its TD
-/// target.
-struct CriticStep<'a> {
-    critic: &'a mut Critic,
-    opt: &'a mut Adam,
-    grads: &'a mut Mlp2Grads,
-    /// The critic's first layer from the states ([`Mlp2::leading_part`]).
-    lead: Tensor,
-    actor_target: &'a mut Actor,
-    critic_target: &'a mut Critic,
-    gamma: f64,
-    reward_scale: f64,
-}
-
-impl CriticStep<'_> {
-    /// One Adam step of the critic down the mean squared TD error, with the target
-    /// y = scale·R + (1 − terminated)·γ·Q'(S', μ'(S')), back-propagated by hand. Returns the
-    /// loss.
-    fn step(self, b: &Transitions) -> f64 {
-        tch::no_grad(|| {
-            let next_q = self
-                .critic_target
-                .forward(&b.next_state, &self.actor_target.forward(&b.next_state));
-            let target: Tensor =
-                &b.reward * self.reward_scale + (1.0 - &b.terminated) * next_q * self.gamma;
-            let c = self.critic.net.forward_kept_after(&self.lead, &b.action);
-            let err: Tensor = c.output - target;
-            let loss = err.square().mean(Kind::Float).double_value(&[]);
-            // ∂L/∂Q = 2 (Q − y) / B.
-            let dq = err * (2.0 / b.state.size()[0] as f64);
-            let x = Tensor::cat(&[&b.state, &b.action], 1);
-            self.critic.net.backward(&x, &c.hidden, &dq, self.grads);
-            self.opt.apply_flat(&self.grads.flat);
-            loss
-        })
-    }
-}
-
 /// θ' ← σ θ + (1 − σ) θ' for each (target, source) pair, outside the autograd graph.
 pub fn soft_update(pairs: &[(Tensor, Tensor)], sigma: f64) {
     tch::no_grad(|| {
@@ -353,10 +269,10 @@ pub fn soft_update(pairs: &[(Tensor, Tensor)], sigma: f64) {
     });
 }
 
-/// The parameters of `target` (a target or copy of `source`'s network) moved into one buffer
+/// The parameters of `target` (the target of `source`'s network) moved into one buffer
 /// laid out like `source`'s: the two hold the same names in the same order, so element k of
 /// one is element k of the other.
-fn buffer_beside(target: &nn::VarStore, source: &Adam) -> Result<Tensor> {
+fn buffer_like(target: &nn::VarStore, source: &Adam) -> Result<Tensor> {
     let params = named_parameters(target);
     let names = |p: &[(String, Tensor)]| {
         p.iter()
@@ -483,38 +399,6 @@ mod tests {
 
     fn random_actions(b: i64) -> Tensor {
         Tensor::rand([b, 2], (Kind::Float, Device::Cpu)) * 2.0 - 1.0
-    }
-
-    fn same_networks(a: &Ddpg, b: &Ddpg) -> bool {
-        [
-            (&a.actor_vs, &b.actor_vs),
-            (&a.critic_vs, &b.critic_vs),
-            (&a.actor_target_vs, &b.actor_target_vs),
-            (&a.critic_target_vs, &b.critic_target_vs),
-        ]
-        .iter()
-        .all(|(x, y)| {
-            named_parameters(x)
-                .iter()
-                .zip(named_parameters(y))
-                .all(|((_, p), (_, q))| p.equal(&q))
-        })
-    }
-
-    #[test]
-    fn the_critic_step_beside_gives_the_sequential_update_bit_for_bit() {
-        let (cfg, mut sequential) = tuned_without_belief(7);
-        let mut beside = twin(&cfg, &sequential);
-        assert!(same_networks(&sequential, &beside));
-        let pool = crate::train::learner_thread().unwrap();
-        for k in 0..20 {
-            let state = Tensor::rand([32, cfg.ddpg_state_dim()], (Kind::Float, Device::Cpu));
-            let (action, reward) = (random_actions(32), k as f64 * 0.1 - 1.0);
-            let one = sequential.update(&batch_from(&state, &action, reward));
-            let two = beside.update_beside(batch_from(&state, &action, reward), &pool);
-            assert_eq!(one, two, "losses of update {k}");
-            assert!(same_networks(&sequential, &beside), "networks after {k}");
-        }
     }
 
     /// The actor step reads the critic as it was before the update: two updates whose

@@ -322,7 +322,7 @@ fn table_markdown(runs: &[Run], evals: &[(PathBuf, EvalSummary)]) -> String {
         let _ = writeln!(md, "\n## Training runs\n");
         let _ = writeln!(
             md,
-            "| run | level | preset | belief | episodes | env steps | wall-clock min | env steps/s | updates/s | ELBO updates/s | WR % over training | PMC % over training | WR % last 1000 | selected on validation | machine |"
+            "| run | level | preset | belief | episodes | transitions (decisions) | wall-clock min | transitions/s | updates/s | ELBO updates/s | WR % over training | PMC % over training | WR % last 1000 | selected on validation | machine |"
         );
         let _ = writeln!(
             md,

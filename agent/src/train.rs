@@ -44,7 +44,7 @@ pub struct TrainSettings {
     pub max_time: Option<Duration>,
     /// Stop after this many finished episodes.
     pub max_episodes: Option<u64>,
-    /// Stop after this many env steps.
+    /// Stop after this many transitions (decisions of `action_repeat` env steps).
     pub max_steps: Option<u64>,
     /// Time between checkpoints.
     pub checkpoint_every: Duration,
@@ -183,16 +183,12 @@ struct Learner {
     rngs: LearnerRngs,
     /// The learner's second thread, kept for the whole run (a thread made per cycle cost more
     /// than it saved: MKL and the allocator set up each one anew). The ELBO updates run on it
-    /// before the freeze, and the critic steps where no ELBO update is due.
+    /// before the freeze.
     pool: rayon::ThreadPool,
-    /// Whether the critic steps go to `pool` where it is free: where the machine has a second
-    /// core. Either way gives the same result, bit for bit.
-    critic_beside: bool,
 }
 
-/// The learner's second thread, with the caller's torch intra-op thread count (the update
-/// bench measures on one like it).
-pub fn learner_thread() -> Result<rayon::ThreadPool> {
+/// The learner's second thread, with the caller's torch intra-op thread count.
+fn learner_thread() -> Result<rayon::ThreadPool> {
     let torch_threads = tch::get_num_threads();
     rayon::ThreadPoolBuilder::new()
         .num_threads(1)
@@ -302,7 +298,6 @@ impl Learner {
             progress: Progress::default(),
             rngs: LearnerRngs::new(seed),
             pool: learner_thread()?,
-            critic_beside: std::thread::available_parallelism().is_ok_and(|n| n.get() >= 2),
         })
     }
 
@@ -387,10 +382,8 @@ impl Learner {
     /// Pays the updates owed for `new_steps` more transitions, then runs `meanwhile` (the
     /// rest of the cycle: the server's step and the filter's, which read neither DDPG nor the
     /// learner's belief model). The ELBO updates run on the learner's second thread meanwhile,
-    /// and the DDPG updates on this one first. In a cycle with no ELBO update due (all of them
-    /// after the freeze), each DDPG update's critic step takes the second thread instead
-    /// ([`Ddpg::update_beside`]). Where DDPG imagines transitions with the belief model
-    /// (`imagined_fraction` > 0), its updates wait for the ELBO's.
+    /// and the DDPG updates on this one first. Where DDPG imagines transitions with the belief
+    /// model (`imagined_fraction` > 0), its updates wait for the ELBO's.
     fn learn_while<T>(
         &mut self,
         new_steps: usize,
@@ -422,20 +415,10 @@ impl Learner {
             rngs,
             progress,
             pool,
-            critic_beside,
             ..
         } = self;
-        let pool = &*pool;
         let (ddpg, mut trainer) = agent.split_mut();
         let imagine = imagined > 0 && trainer.is_some();
-        // The critic steps take the second thread wherever the ELBO does not.
-        let update = |ddpg: &mut Ddpg, b: Transitions, pool_free: bool| {
-            if *critic_beside && pool_free {
-                ddpg.update_beside(b, pool)
-            } else {
-                ddpg.update(&b)
-            }
-        };
         let (mut ddpg_losses, mut elbo_terms) = (Vec::new(), Vec::new());
         let out = pool.in_place_scope(|scope| {
             // The job gets `&mut`s: a tensor is `Send` but not `Sync`.
@@ -453,7 +436,7 @@ impl Learner {
             if !imagine {
                 for _ in 0..ddpg_n {
                     let b = replay.sample(batch_size, &mut rngs.ddpg);
-                    ddpg_losses.push(update(ddpg, b, belief_n == 0));
+                    ddpg_losses.push(ddpg.update(&b));
                 }
             }
             meanwhile()
@@ -469,7 +452,7 @@ impl Learner {
                     imagined,
                     sigma,
                 );
-                ddpg_losses.push(update(ddpg, b, true));
+                ddpg_losses.push(ddpg.update(&b));
             }
         }
         for l in &ddpg_losses {
@@ -1022,9 +1005,7 @@ mod tests {
                 .any(|(a, b)| !a.equal(&b)),
             "the ELBO updates moved the belief model"
         );
-        // A cycle with no ELBO update due (6 steps owe 0.75 of one): its 3 DDPG updates put
-        // the critic steps on the second thread, on any machine.
-        l.critic_beside = true;
+        // A cycle with no ELBO update due (6 steps owe 0.75 of one): its 3 DDPG updates alone.
         l.learn_while(6, &mut losses, || ());
         assert_eq!((l.progress.updates, l.progress.belief_updates), (19, 4));
 
