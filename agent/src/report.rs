@@ -87,11 +87,22 @@ type LevelInputs<'a> = (Vec<&'a Run>, Vec<(PathBuf, &'a EvalSummary)>);
 /// One smoothed curve: (label, points (episode, value)).
 type Curve = (String, Vec<(f64, f64)>);
 
+/// A curve's points (episode, mean) over consecutive windows of `window` episodes, each drawn
+/// at its last episode. A last, partial window shorter than half a window is left out where a
+/// whole one precedes it: its mean is a handful of episodes' (the last two of a 22 090-episode
+/// run, both timeouts, drew the curve down to the random policy's MAR at its very end).
 fn smoothed(values: &[f64], window: usize) -> Vec<(f64, f64)> {
-    windowed_means(values, window)
+    let window = window.max(1);
+    let whole = values.len() / window * window;
+    let kept = if whole > 0 && values.len() - whole < window.div_ceil(2) {
+        whole
+    } else {
+        values.len()
+    };
+    windowed_means(&values[..kept], window)
         .into_iter()
         .enumerate()
-        .map(|(i, v)| (((i + 1) * window) as f64, v))
+        .map(|(i, v)| (((i + 1) * window).min(kept) as f64, v))
         .filter(|(_, v)| v.is_finite())
         .collect()
 }
@@ -408,6 +419,20 @@ fn table_markdown(runs: &[Run], evals: &[(PathBuf, EvalSummary)]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_short_last_window_is_left_out_and_a_longer_one_drawn_at_its_end() {
+        let ones = |n: usize| vec![1.0; n];
+        // 9 values in windows of 4: the last holds 1 value (< 2) and is left out.
+        let mut v = ones(8);
+        v.push(-5.0);
+        assert_eq!(smoothed(&v, 4), vec![(4.0, 1.0), (8.0, 1.0)]);
+        // 10 values: the last window holds 2 (half of 4) and is drawn at episode 10.
+        v.push(-3.0);
+        assert_eq!(smoothed(&v, 4), vec![(4.0, 1.0), (8.0, 1.0), (10.0, -4.0)]);
+        // Fewer values than one window: the one partial window is the curve.
+        assert_eq!(smoothed(&ones(3), 4), vec![(3.0, 1.0)]);
+    }
 
     #[test]
     fn plots_a_png_without_system_fonts() {
