@@ -87,22 +87,14 @@ type LevelInputs<'a> = (Vec<&'a Run>, Vec<(PathBuf, &'a EvalSummary)>);
 /// One smoothed curve: (label, points (episode, value)).
 type Curve = (String, Vec<(f64, f64)>);
 
-/// A curve's points (episode, mean) over consecutive windows of `window` episodes, each drawn
-/// at its last episode. A last, partial window shorter than half a window is left out where a
-/// whole one precedes it: its mean is a handful of episodes' (the last two of a 22 090-episode
-/// run, both timeouts, drew the curve down to the random policy's MAR at its very end).
+/// A curve's points (episode, mean) over the windows of [`windowed_means`] (which leaves out a
+/// last window shorter than half of one), each drawn at its window's last episode.
 fn smoothed(values: &[f64], window: usize) -> Vec<(f64, f64)> {
     let window = window.max(1);
-    let whole = values.len() / window * window;
-    let kept = if whole > 0 && values.len() - whole < window.div_ceil(2) {
-        whole
-    } else {
-        values.len()
-    };
-    windowed_means(&values[..kept], window)
+    windowed_means(values, window)
         .into_iter()
         .enumerate()
-        .map(|(i, v)| (((i + 1) * window).min(kept) as f64, v))
+        .map(|(i, v)| (((i + 1) * window).min(values.len()) as f64, v))
         .filter(|(_, v)| v.is_finite())
         .collect()
 }

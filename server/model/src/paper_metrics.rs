@@ -17,11 +17,20 @@ pub fn curve_window(episodes: usize) -> usize {
     (episodes / 250).max(1)
 }
 
-/// Means of consecutive, non-overlapping windows of `window` values (the last, partial
-/// window included): the smoothed MAR and BHA curves.
+/// Means of consecutive, non-overlapping windows of `window` values: the smoothed MAR and BHA
+/// curves. A last, partial window counts where it holds at least half a window, or where it is
+/// the only one; a shorter one is left out, as the mean of a handful of episodes (the last two
+/// of a 22 090-episode run, both timeouts, drew a curve down to the random policy's MAR).
 pub fn windowed_means(values: &[f64], window: usize) -> Vec<f64> {
-    values
-        .chunks(window.max(1))
+    let window = window.max(1);
+    let whole = values.len() / window * window;
+    let kept = if whole > 0 && values.len() - whole < window.div_ceil(2) {
+        whole
+    } else {
+        values.len()
+    };
+    values[..kept]
+        .chunks(window)
         .map(|c| c.iter().sum::<f64>() / c.len() as f64)
         .collect()
 }
@@ -234,6 +243,18 @@ mod tests {
             windowed_means(&[1.0, 2.0, 3.0, 4.0, 5.0], 2),
             vec![1.5, 3.5, 5.0]
         );
+    }
+
+    #[test]
+    fn a_last_window_under_half_a_window_is_left_out_unless_it_is_the_only_one() {
+        // Windows of 4: a tail of 1 is left out, a tail of 2 (half) counts.
+        assert_eq!(windowed_means(&[1.0, 1.0, 1.0, 1.0, 9.0], 4), vec![1.0]);
+        assert_eq!(
+            windowed_means(&[1.0, 1.0, 1.0, 1.0, 9.0, 7.0], 4),
+            vec![1.0, 8.0]
+        );
+        // Fewer values than a window: their mean is the curve.
+        assert_eq!(windowed_means(&[2.0, 4.0], 4), vec![3.0]);
     }
 
     fn step_result(reward: f64, detected: bool, bha: Option<f64>) -> StepResult {
