@@ -45,16 +45,21 @@ fn filled_replay(cfg: &AgentConfig) -> ReplayBuffer {
 fn ddpg_rate(cfg: &AgentConfig, seconds: f64) -> f64 {
     let mut agent = Agent::new(cfg.clone(), Device::Cpu).expect("a valid preset");
     let replay = filled_replay(cfg);
-    let until = Duration::from_secs_f64(seconds);
     let mut rng = Pcg64Mcg::new(1);
-    let started = Instant::now();
-    let mut n = 0u64;
-    while started.elapsed() < until {
-        let b = replay.sample(cfg.batch_size, &mut rng);
-        agent.ddpg.update(&b);
-        n += 1;
-    }
-    n as f64 / started.elapsed().as_secs_f64()
+    // Half a second untimed first: the allocator's and the kernels' first calls.
+    let mut run = |seconds: f64| {
+        let until = Duration::from_secs_f64(seconds);
+        let started = Instant::now();
+        let mut n = 0u64;
+        while started.elapsed() < until {
+            let b = replay.sample(cfg.batch_size, &mut rng);
+            agent.ddpg.update(&b);
+            n += 1;
+        }
+        n as f64 / started.elapsed().as_secs_f64()
+    };
+    run(0.5);
+    run(seconds)
 }
 
 /// ELBO updates per second on windows recorded from synthetic percepts.

@@ -10,7 +10,7 @@ use tch::{Device, Tensor};
 use crate::belief::{BeliefModel, ElboTerms, SequenceBatch};
 use crate::checkpoint::write_atomic;
 use crate::config::AgentConfig;
-use crate::ddpg::Ddpg;
+use crate::ddpg::{Ddpg, Net};
 use crate::optim::{named_parameters, AdaDelta, Optimizer};
 
 /// Networks and optimizers.
@@ -58,6 +58,13 @@ const CRITIC: &str = "critic.safetensors";
 const ACTOR_TARGET: &str = "actor_target.safetensors";
 const CRITIC_TARGET: &str = "critic_target.safetensors";
 const OPTIMIZERS: &str = "optimizers.safetensors";
+/// DDPG's networks and their files.
+const NET_FILES: [(Net, &str); 4] = [
+    (Net::Actor, ACTOR),
+    (Net::Critic, CRITIC),
+    (Net::ActorTarget, ACTOR_TARGET),
+    (Net::CriticTarget, CRITIC_TARGET),
+];
 
 impl Agent {
     /// Fresh networks for a validated `cfg` (torch's generator seeds the initialization).
@@ -109,14 +116,9 @@ impl Agent {
             write_atomic(&dir.join(BELIEF), |p| Ok(b.vs.save(p)?))?;
         }
         let d = &self.ddpg;
-        write_atomic(&dir.join(ACTOR), |p| Ok(d.actor_vs.save(p)?))?;
-        write_atomic(&dir.join(CRITIC), |p| Ok(d.critic_vs.save(p)?))?;
-        write_atomic(&dir.join(ACTOR_TARGET), |p| {
-            Ok(d.actor_target_vs.save(p)?)
-        })?;
-        write_atomic(&dir.join(CRITIC_TARGET), |p| {
-            Ok(d.critic_target_vs.save(p)?)
-        })?;
+        for (net, name) in NET_FILES {
+            write_atomic(&dir.join(name), |p| Ok(d.var_store(net).save(p)?))?;
+        }
         let mut opt = d.optimizer_state();
         if let Some(o) = &self.belief_opt {
             opt.extend(
@@ -146,10 +148,9 @@ impl Agent {
         if let Some(b) = agent.belief.as_mut() {
             load(&mut b.vs, BELIEF)?;
         }
-        load(&mut agent.ddpg.actor_vs, ACTOR)?;
-        load(&mut agent.ddpg.critic_vs, CRITIC)?;
-        load(&mut agent.ddpg.actor_target_vs, ACTOR_TARGET)?;
-        load(&mut agent.ddpg.critic_target_vs, CRITIC_TARGET)?;
+        for (net, name) in NET_FILES {
+            agent.ddpg.load_var_store(net, &dir.join(name))?;
+        }
         let opt_path = dir.join(OPTIMIZERS);
         let named: HashMap<String, Tensor> = Tensor::read_safetensors(&opt_path)
             .with_context(|| format!("load {}", opt_path.display()))?

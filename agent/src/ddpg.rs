@@ -1,53 +1,22 @@
 //! DDPG (Sec. IV-A, Eq. 12–14, Fig. 7): a deterministic actor μ(S) with tanh output, a critic
 //! Q(S, A), their target copies updated softly (Eq. 12), and Adam on both (Table 2).
+//!
+//! The four networks live in Rust memory and are computed by [`crate::dense`], forward and
+//! backward (docs/agent.md Sec. 3, "DDPG in Rust memory"); their var stores are a mirror,
+//! brought up to date when read, for checkpoints.
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
+use std::cell::Cell;
 use std::collections::HashMap;
-use tch::nn::{self, Module};
+use std::path::Path;
+use tch::nn;
 use tch::{Device, Kind, Tensor};
 
 use crate::config::{AgentConfig, ACTION_DIM};
-use crate::mlp::{Mlp2, Mlp2Grads};
+use crate::dense::{Base, Layout, Mat};
+use crate::mlp::Mlp2;
 use crate::optim::{named_parameters, Adam, Optimizer};
 use crate::replay::Transitions;
-
-/// μ(S): state → 300 → 2, tanh (actions in [−1, 1]²).
-#[derive(Debug)]
-pub struct Actor {
-    net: Mlp2,
-}
-
-impl Actor {
-    fn new(vs: &nn::VarStore, state_dim: i64, hidden: i64) -> Actor {
-        Actor {
-            net: Mlp2::new(&(vs.root() / "actor"), state_dim, hidden, ACTION_DIM),
-        }
-    }
-
-    /// μ(S).
-    pub fn forward(&self, state: &Tensor) -> Tensor {
-        self.net.forward(state).tanh()
-    }
-}
-
-/// Q(S, A): [state, action] → 300 → 1.
-#[derive(Debug)]
-pub struct Critic {
-    net: Mlp2,
-}
-
-impl Critic {
-    fn new(vs: &nn::VarStore, state_dim: i64, hidden: i64) -> Critic {
-        Critic {
-            net: Mlp2::new(&(vs.root() / "critic"), state_dim + ACTION_DIM, hidden, 1),
-        }
-    }
-
-    /// Q(S, A).
-    pub fn forward(&self, state: &Tensor, action: &Tensor) -> Tensor {
-        self.net.forward(&Tensor::cat(&[state, action], 1))
-    }
-}
 
 /// Losses of one DDPG update.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -58,45 +27,107 @@ pub struct DdpgLosses {
     pub actor: f64,
 }
 
+/// One of DDPG's four networks (its discriminant is its place in `Ddpg::nets`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Net {
+    /// μ(S): state → hidden → 2, tanh.
+    Actor = 0,
+    /// Q(S, A): [state, action] → hidden → 1.
+    Critic = 1,
+    /// μ' (Eq. 12).
+    ActorTarget = 2,
+    /// Q' (Eq. 12).
+    CriticTarget = 3,
+}
+
+/// A network's parameters in Rust memory, and its var store with the flat buffer that holds
+/// the var store's variables (in the optimizer's order).
+#[derive(Debug)]
+struct Stored {
+    params: Vec<f32>,
+    vs: nn::VarStore,
+    flat: Tensor,
+}
+
+impl Stored {
+    /// Writes the parameters into the var store.
+    fn mirror(&self) {
+        let t = Tensor::from_slice(&self.params);
+        tch::no_grad(|| self.flat.shallow_clone().copy_(&t));
+    }
+
+    /// Reads the parameters back from the var store.
+    fn pull(&mut self) {
+        let n = self.params.len();
+        self.flat.copy_data(&mut self.params, n);
+    }
+}
+
+/// The per-update working memory, kept between updates to spare the allocations.
+#[derive(Debug, Default)]
+struct Scratch {
+    /// The batch's rows, S | A | R | S' | done.
+    rows: Vec<f32>,
+    /// The critic's first layer from the batch's states (both steps share it).
+    lead: Vec<f32>,
+    /// An actor's first layer (pre-activation, then hidden).
+    za: Vec<f32>,
+    /// A critic's first layer.
+    zc: Vec<f32>,
+    /// An actor's output before tanh, then its ∂L.
+    pre: Vec<f32>,
+    /// μ(S) or μ'(S').
+    mu: Vec<f32>,
+    /// A critic's output, then its ∂L.
+    q: Vec<f32>,
+    /// ∂L/∂z of the actor and of the critic.
+    dza: Vec<f32>,
+    dzc: Vec<f32>,
+}
+
+/// A buffer of exactly `n` elements from `v`.
+fn sized(v: &mut Vec<f32>, n: usize) -> &mut [f32] {
+    v.resize(n, 0.0);
+    &mut v[..n]
+}
+
 /// Actor, critic, their targets and optimizers.
 #[derive(Debug)]
 pub struct Ddpg {
-    /// The actor's parameters.
-    pub actor_vs: nn::VarStore,
-    /// The critic's parameters.
-    pub critic_vs: nn::VarStore,
-    /// μ' (Eq. 12).
-    pub actor_target_vs: nn::VarStore,
-    /// Q' (Eq. 12).
-    pub critic_target_vs: nn::VarStore,
-    actor: Actor,
-    critic: Critic,
-    actor_target: Actor,
-    critic_target: Critic,
+    /// In [`Net`]'s order.
+    nets: [Stored; 4],
+    actor_layout: Layout,
+    critic_layout: Layout,
     actor_opt: Adam,
     critic_opt: Adam,
-    /// Where each step's hand-written backward pass writes its gradient.
-    actor_grads: Mlp2Grads,
-    critic_grads: Mlp2Grads,
-    /// (target variable, its source) of both nets, for Eq. 12.
-    target_pairs: Vec<(Tensor, Tensor)>,
+    /// Where each step's backward pass writes its gradient, laid out like its network.
+    actor_grad: Vec<f32>,
+    critic_grad: Vec<f32>,
+    scratch: Scratch,
+    /// Whether the var stores hold the parameters as they are.
+    mirrored: Cell<bool>,
     gamma: f64,
     soft_update: f64,
     reward_scale: f64,
 }
 
 impl Ddpg {
-    /// Fresh networks for `cfg`; the targets start as copies.
+    /// Fresh networks for `cfg` (torch's generator draws their initialization, as
+    /// `nn::linear` does); the targets start as copies. DDPG computes on the CPU only.
     pub fn new(cfg: &AgentConfig, device: Device) -> Result<Ddpg> {
+        if device != Device::Cpu {
+            bail!("DDPG's networks are computed on the CPU; device {device:?} is not supported");
+        }
         let d = cfg.ddpg_state_dim();
-        let actor_vs = nn::VarStore::new(device);
-        let critic_vs = nn::VarStore::new(device);
-        let mut actor_target_vs = nn::VarStore::new(device);
-        let mut critic_target_vs = nn::VarStore::new(device);
-        let actor = Actor::new(&actor_vs, d, cfg.actor_hidden);
-        let critic = Critic::new(&critic_vs, d, cfg.critic_hidden);
-        let actor_target = Actor::new(&actor_target_vs, d, cfg.actor_hidden);
-        let critic_target = Critic::new(&critic_target_vs, d, cfg.critic_hidden);
+        let build = |name: &str, input: i64, hidden: i64, output: i64| {
+            let vs = nn::VarStore::new(device);
+            let _ = Mlp2::new(&(vs.root() / name), input, hidden, output);
+            vs
+        };
+        let actor_vs = build("actor", d, cfg.actor_hidden, ACTION_DIM);
+        let critic_vs = build("critic", d + ACTION_DIM, cfg.critic_hidden, 1);
+        let mut actor_target_vs = build("actor", d, cfg.actor_hidden, ACTION_DIM);
+        let mut critic_target_vs = build("critic", d + ACTION_DIM, cfg.critic_hidden, 1);
         actor_target_vs
             .copy(&actor_vs)
             .context("copy the actor into its target")?;
@@ -116,46 +147,92 @@ impl Ddpg {
             adam(&actor_vs, cfg.actor_lr),
             adam(&critic_vs, cfg.critic_lr),
         );
-        // Each target in one buffer too, in the same name order as its source's, so that
-        // Eq. 12 is one op per network.
-        let target_pairs = vec![
-            (
-                buffer_like(&actor_target_vs, &actor_opt)?,
-                actor_opt.flat().shallow_clone(),
-            ),
-            (
-                buffer_like(&critic_target_vs, &critic_opt)?,
-                critic_opt.flat().shallow_clone(),
-            ),
+        let actor_layout = Layout::of("actor", actor_opt.parameters())?;
+        let critic_layout = Layout::of("critic", critic_opt.parameters())?;
+        let stored = |vs: nn::VarStore, flat: Tensor| {
+            let mut s = Stored {
+                params: vec![0.0; flat.numel()],
+                vs,
+                flat,
+            };
+            s.pull();
+            s
+        };
+        // Each target in one buffer too, in the same name order as its source's.
+        let (actor_target_flat, critic_target_flat) = (
+            buffer_like(&actor_target_vs, &actor_opt)?,
+            buffer_like(&critic_target_vs, &critic_opt)?,
+        );
+        let nets = [
+            stored(actor_vs, actor_opt.flat().shallow_clone()),
+            stored(critic_vs, critic_opt.flat().shallow_clone()),
+            stored(actor_target_vs, actor_target_flat),
+            stored(critic_target_vs, critic_target_flat),
         ];
         Ok(Ddpg {
-            actor_grads: Mlp2Grads::beside("actor", actor_opt.parameters())?,
-            critic_grads: Mlp2Grads::beside("critic", critic_opt.parameters())?,
-            target_pairs,
+            actor_grad: vec![0.0; actor_layout.len()],
+            critic_grad: vec![0.0; critic_layout.len()],
+            nets,
+            actor_layout,
+            critic_layout,
             actor_opt,
             critic_opt,
-            actor_vs,
-            critic_vs,
-            actor_target_vs,
-            critic_target_vs,
-            actor,
-            critic,
-            actor_target,
-            critic_target,
+            scratch: Scratch::default(),
+            mirrored: Cell::new(true),
             gamma: cfg.gamma,
             soft_update: cfg.soft_update,
             reward_scale: cfg.reward_scale,
         })
     }
 
-    /// μ(S) without gradient.
-    pub fn act(&self, state: &Tensor) -> Tensor {
-        tch::no_grad(|| self.actor.forward(state))
+    fn stored(&self, net: Net) -> &Stored {
+        &self.nets[net as usize]
     }
 
-    /// Q(S, A) without gradient.
+    /// `net`'s var store, holding its parameters as they are (for a checkpoint).
+    pub fn var_store(&self, net: Net) -> &nn::VarStore {
+        if !self.mirrored.get() {
+            self.nets.iter().for_each(Stored::mirror);
+            self.mirrored.set(true);
+        }
+        &self.stored(net).vs
+    }
+
+    /// Loads `net`'s parameters from the safetensors file `path`, written from
+    /// [`Ddpg::var_store`].
+    pub fn load_var_store(&mut self, net: Net, path: &Path) -> Result<()> {
+        // The other three mirrored first: the mirror is marked current for all four.
+        self.var_store(net);
+        let s = &mut self.nets[net as usize];
+        s.vs.load(path)
+            .with_context(|| format!("load {}", path.display()))?;
+        s.pull();
+        Ok(())
+    }
+
+    /// μ(S) for a batch of states `[n, d]`.
+    pub fn act(&self, state: &Tensor) -> Tensor {
+        let (s, n) = rows_of(state, self.actor_layout.input);
+        let (mut z, mut y) = (Vec::new(), Vec::new());
+        let mu = actor_forward(
+            &self.actor_layout,
+            &self.stored(Net::Actor).params,
+            Mat::rows(&s, n, self.actor_layout.input, self.actor_layout.input),
+            &mut z,
+            &mut y,
+        );
+        Tensor::from_slice(mu).view([n as i64, ACTION_DIM])
+    }
+
+    /// Q(S, A) for states `[n, d]` and actions `[n, 2]`.
     pub fn q_value(&self, state: &Tensor, action: &Tensor) -> Tensor {
-        tch::no_grad(|| self.critic.forward(state, action))
+        let l = &self.critic_layout;
+        let (x, n) = rows_of(&Tensor::cat(&[state, action], 1), l.input);
+        let (mut z, mut q) = (vec![0.0; n * l.hidden], vec![0.0; n]);
+        let p = &self.stored(Net::Critic).params;
+        l.pre_activation(p, Mat::rows(&x, n, l.input, l.input), 0, Base::Bias, &mut z);
+        l.finish(p, &mut z, n, &mut q);
+        Tensor::from_slice(&q).view([n as i64, 1])
     }
 
     /// One update of actor (Eq. 13), critic (Eq. 14) and targets (Eq. 12). The actor step
@@ -163,65 +240,129 @@ impl Ddpg {
     /// (docs/agent.md Sec. 3, "The actor step first"); the part of the critic's first layer
     /// from the batch's states is the same in both steps' passes and computed once.
     pub fn update(&mut self, b: &Transitions) -> DdpgLosses {
-        let lead = tch::no_grad(|| self.critic.net.leading_part(&b.state));
-        let actor = self.actor_step(&b.state, &lead);
-        let critic = self.critic_step(b, &lead);
-        self.soft_update_targets();
+        let (bs, d) = (b.state.size()[0] as usize, self.actor_layout.input);
+        let width = 2 * d + ACTION_DIM as usize + 2;
+        let sc = &mut self.scratch;
+        let all = Tensor::cat(
+            &[&b.state, &b.action, &b.reward, &b.next_state, &b.terminated],
+            1,
+        );
+        assert_eq!(
+            all.size(),
+            [bs as i64, width as i64],
+            "a batch of DDPG's widths"
+        );
+        all.copy_data(sized(&mut sc.rows, bs * width), bs * width);
+        let rows = std::mem::take(&mut sc.rows);
+        let batch = Batch {
+            rows: &rows,
+            b: bs,
+            d,
+            width,
+        };
+        let (cl, hc) = (&self.critic_layout, self.critic_layout.hidden);
+        cl.pre_activation(
+            &self.nets[1].params,
+            batch.state(),
+            0,
+            Base::Bias,
+            sized(&mut sc.lead, bs * hc),
+        );
+        let actor = self.actor_step(&batch);
+        let critic = self.critic_step(&batch);
+        self.scratch.rows = rows;
+        let [a, c, at, ct] = &mut self.nets;
+        soft_update(&mut at.params, &a.params, self.soft_update);
+        soft_update(&mut ct.params, &c.params, self.soft_update);
+        self.mirrored.set(false);
         DdpgLosses { critic, actor }
     }
 
     /// One Adam step of the actor up the gradient of mean Q(S, μ(S)) (the critic's weights
-    /// get no gradient), back-propagated by hand (docs/agent.md Sec. 3); `lead` is the
-    /// critic's first layer from `state` ([`Mlp2::leading_part`]). Returns the loss, −mean Q.
-    fn actor_step(&mut self, state: &Tensor, lead: &Tensor) -> f64 {
-        tch::no_grad(|| {
-            let a = self.actor.net.forward_kept(state);
-            let mu = a.output.tanh();
-            let c = self.critic.net.forward_kept_after(lead, &mu);
-            let (b, d) = (state.size()[0], state.size()[1]);
-            // ∂L/∂Q = −1/B, the same for every row (one row, broadcast), through the critic
-            // to its action columns, then through tanh.
-            let dq = Tensor::full([1, 1], -1.0 / b as f64, (Kind::Float, state.device()));
-            let dmu = self
-                .critic
-                .net
-                .input_gradient(&c.hidden, &dq, d, ACTION_DIM);
-            let dpre = Tensor::tanh_backward(&dmu, &mu);
-            self.actor
-                .net
-                .backward(state, &a.hidden, &dpre, &self.actor_grads);
-            self.actor_opt.apply_flat(&self.actor_grads.flat);
-            -c.output.mean(Kind::Float).double_value(&[])
-        })
+    /// get no gradient), back-propagated by hand (docs/agent.md Sec. 3) through the critic
+    /// as it is before this update; the critic's first layer from the states is in
+    /// `scratch.lead`. Returns the loss, −mean Q.
+    fn actor_step(&mut self, batch: &Batch<'_>) -> f64 {
+        let (al, cl, sc) = (&self.actor_layout, &self.critic_layout, &mut self.scratch);
+        let [actor, critic, ..] = &mut self.nets;
+        let (b, d, ha, hc) = (batch.b, batch.d, al.hidden, cl.hidden);
+        let mu = actor_forward(al, &actor.params, batch.state(), &mut sc.za, &mut sc.pre);
+        sized(&mut sc.mu, b * 2).copy_from_slice(mu);
+        let zc = sized(&mut sc.zc, b * hc);
+        let mu = Mat::rows(&sc.mu, b, 2, 2);
+        cl.pre_activation(&critic.params, mu, d, Base::Rows(&sc.lead), zc);
+        let q = sized(&mut sc.q, b);
+        cl.finish(&critic.params, zc, b, q);
+        let loss = -q.iter().map(|&v| f64::from(v)).sum::<f64>() / b as f64;
+        // ∂L/∂Q = −1/B, the same for every row (one row, broadcast), through the critic to
+        // its action columns, then through tanh.
+        let dq = [-1.0 / b as f32];
+        cl.hidden_gradient(&critic.params, &sc.zc, b, &dq, sized(&mut sc.dzc, b * hc));
+        let dmu = cl.input_gradient(&critic.params, &sc.dzc, b, d, 2);
+        let dpre = sized(&mut sc.pre, b * 2);
+        for ((g, &dm), &m) in dpre.iter_mut().zip(&dmu).zip(&sc.mu) {
+            *g = dm * (1.0 - m * m);
+        }
+        let dza = sized(&mut sc.dza, b * ha);
+        al.hidden_gradient(&actor.params, &sc.za, b, &sc.pre, dza);
+        al.parameter_gradient(
+            batch.state(),
+            &sc.za,
+            &sc.pre,
+            &sc.dza,
+            &mut self.actor_grad,
+        );
+        self.actor_opt
+            .step_slice(&mut actor.params, &self.actor_grad);
+        loss
     }
 
     /// One Adam step of the critic down the mean squared TD error, with the target
-    /// y = scale·R + (1 − terminated)·γ·Q'(S', μ'(S')), back-propagated by hand; `lead` as
-    /// for [`Ddpg::actor_step`]. Returns the loss.
-    fn critic_step(&mut self, b: &Transitions, lead: &Tensor) -> f64 {
-        tch::no_grad(|| {
-            let next_q = self
-                .critic_target
-                .forward(&b.next_state, &self.actor_target.forward(&b.next_state));
-            let target: Tensor =
-                &b.reward * self.reward_scale + (1.0 - &b.terminated) * next_q * self.gamma;
-            let c = self.critic.net.forward_kept_after(lead, &b.action);
-            let err: Tensor = c.output - target;
-            let loss = err.square().mean(Kind::Float).double_value(&[]);
-            // ∂L/∂Q = 2 (Q − y) / B.
-            let dq = err * (2.0 / b.state.size()[0] as f64);
-            let x = Tensor::cat(&[&b.state, &b.action], 1);
-            self.critic
-                .net
-                .backward(&x, &c.hidden, &dq, &self.critic_grads);
-            self.critic_opt.apply_flat(&self.critic_grads.flat);
-            loss
-        })
-    }
-
-    /// Eq. 12: θ' ← σ θ + (1 − σ) θ' for both targets.
-    pub fn soft_update_targets(&mut self) {
-        soft_update(&self.target_pairs, self.soft_update);
+    /// y = scale·R + (1 − terminated)·γ·Q'(S', μ'(S')), back-propagated by hand. Returns the
+    /// loss.
+    fn critic_step(&mut self, batch: &Batch<'_>) -> f64 {
+        let (al, cl, sc) = (&self.actor_layout, &self.critic_layout, &mut self.scratch);
+        let [_, critic, actor_target, critic_target] = &mut self.nets;
+        let (b, d, hc) = (batch.b, batch.d, cl.hidden);
+        let s2 = batch.next_state();
+        let mu2 = actor_forward(al, &actor_target.params, s2, &mut sc.za, &mut sc.pre);
+        sized(&mut sc.mu, b * 2).copy_from_slice(mu2);
+        let zc = sized(&mut sc.zc, b * hc);
+        cl.pre_activation(&critic_target.params, s2, 0, Base::Bias, zc);
+        let mu2 = Mat::rows(&sc.mu, b, 2, 2);
+        cl.pre_activation(&critic_target.params, mu2, d, Base::Held, zc);
+        let q = sized(&mut sc.q, b);
+        cl.finish(&critic_target.params, zc, b, q);
+        let (scale, gamma) = (self.reward_scale as f32, self.gamma as f32);
+        for (r, next_q) in q.iter_mut().enumerate() {
+            let (reward, done) = batch.reward_and_done(r);
+            *next_q = reward * scale + (1.0 - done) * *next_q * gamma;
+        }
+        let target = std::mem::take(&mut sc.q);
+        let zc = sized(&mut sc.zc, b * hc);
+        cl.pre_activation(&critic.params, batch.action(), d, Base::Rows(&sc.lead), zc);
+        let q = sized(&mut sc.mu, b);
+        cl.finish(&critic.params, zc, b, q);
+        // ∂L/∂Q = 2 (Q − y) / B.
+        let mut loss = 0.0;
+        for (q, &y) in q.iter_mut().zip(&target) {
+            let err = *q - y;
+            loss += f64::from(err) * f64::from(err);
+            *q = err * (2.0 / b as f32);
+        }
+        sc.q = target;
+        let dq = &sc.mu[..b];
+        cl.hidden_gradient(&critic.params, &sc.zc, b, dq, sized(&mut sc.dzc, b * hc));
+        cl.parameter_gradient(
+            batch.state_action(),
+            &sc.zc,
+            dq,
+            &sc.dzc,
+            &mut self.critic_grad,
+        );
+        self.critic_opt
+            .step_slice(&mut critic.params, &self.critic_grad);
+        loss / b as f64
     }
 
     /// Both optimizers' state, named, for a checkpoint.
@@ -260,13 +401,78 @@ impl Ddpg {
     }
 }
 
-/// θ' ← σ θ + (1 − σ) θ' for each (target, source) pair, outside the autograd graph.
-pub fn soft_update(pairs: &[(Tensor, Tensor)], sigma: f64) {
-    tch::no_grad(|| {
-        for (target, source) in pairs {
-            let _ = target.shallow_clone().lerp_(source, sigma);
-        }
-    });
+/// A replayed batch in Rust memory: `b` rows of S | A | R | S' | done, `width` = 2d + 4.
+struct Batch<'a> {
+    rows: &'a [f32],
+    b: usize,
+    d: usize,
+    width: usize,
+}
+
+impl<'a> Batch<'a> {
+    fn state(&self) -> Mat<'a> {
+        Mat::rows(self.rows, self.b, self.d, self.width)
+    }
+
+    fn action(&self) -> Mat<'a> {
+        Mat::rows(&self.rows[self.d..], self.b, 2, self.width)
+    }
+
+    /// [S, A], the critic's input.
+    fn state_action(&self) -> Mat<'a> {
+        Mat::rows(self.rows, self.b, self.d + 2, self.width)
+    }
+
+    fn next_state(&self) -> Mat<'a> {
+        Mat::rows(&self.rows[self.d + 3..], self.b, self.d, self.width)
+    }
+
+    fn reward_and_done(&self, r: usize) -> (f32, f32) {
+        let row = &self.rows[r * self.width..(r + 1) * self.width];
+        (row[self.d + 2], row[2 * self.d + 3])
+    }
+}
+
+/// The rows of a float tensor `[n, width]`, copied out, and n.
+fn rows_of(t: &Tensor, width: usize) -> (Vec<f32>, usize) {
+    let size = t.size();
+    assert!(
+        size.len() == 2 && size[1] as usize == width && t.kind() == Kind::Float,
+        "a float batch of width {width}, not {size:?} of {:?}",
+        t.kind()
+    );
+    let n = size[0] as usize;
+    let mut v = vec![0.0; n * width];
+    t.copy_data(&mut v, n * width);
+    (v, n)
+}
+
+/// μ(x) = tanh(2FC(x)) for the actor of layout `l` and parameters `p`; `z` and `y` are its
+/// working memory, and `y` holds the result, which is returned.
+fn actor_forward<'y>(
+    l: &Layout,
+    p: &[f32],
+    x: Mat<'_>,
+    z: &mut Vec<f32>,
+    y: &'y mut Vec<f32>,
+) -> &'y [f32] {
+    let n = x.nrows();
+    let z = sized(z, n * l.hidden);
+    l.pre_activation(p, x, 0, Base::Bias, z);
+    let y = sized(y, n * l.output);
+    l.finish(p, z, n, y);
+    for v in y.iter_mut() {
+        *v = v.tanh();
+    }
+    y
+}
+
+/// Eq. 12: θ' ← σ θ + (1 − σ) θ', as θ' + σ (θ − θ').
+pub fn soft_update(target: &mut [f32], source: &[f32], sigma: f64) {
+    let s = sigma as f32;
+    for (t, &v) in target.iter_mut().zip(source) {
+        *t += s * (v - *t);
+    }
 }
 
 /// The parameters of `target` (the target of `source`'s network) moved into one buffer
@@ -288,6 +494,9 @@ fn buffer_like(target: &nn::VarStore, source: &Adam) -> Result<Tensor> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use tch::nn::Module;
+
+    const NETS: [Net; 4] = [Net::Actor, Net::Critic, Net::ActorTarget, Net::CriticTarget];
 
     /// The `tuned` preset's DDPG with the belief off, torch seeded with `seed`.
     fn tuned_without_belief(seed: i64) -> (AgentConfig, Ddpg) {
@@ -298,91 +507,110 @@ mod tests {
         (cfg, ddpg)
     }
 
-    #[test]
-    fn soft_update_is_eq_12() {
-        let target = Tensor::from_slice(&[1.0f32, 2.0]);
-        let source = Tensor::from_slice(&[3.0f32, 6.0]);
-        let pairs = [(target.shallow_clone(), source.shallow_clone())];
-        soft_update(&pairs, 0.25);
-        // 0.25·3 + 0.75·1 = 1.5; 0.25·6 + 0.75·2 = 3.
-        assert_eq!(Vec::<f32>::try_from(&target).unwrap(), vec![1.5, 3.0]);
-        soft_update(&pairs, 1.0);
-        assert_eq!(Vec::<f32>::try_from(&target).unwrap(), vec![3.0, 6.0]);
-        // The source is untouched.
-        assert_eq!(Vec::<f32>::try_from(&source).unwrap(), vec![3.0, 6.0]);
+    fn cpu() -> (Kind, Device) {
+        (Kind::Float, Device::Cpu)
     }
 
-    /// The networks' variables live in their buffers: an update through the buffers moves
-    /// what the networks compute, a target starts equal to its source and follows it by
-    /// Eq. 12, and a checkpoint round trip keeps the link.
     #[test]
-    fn the_networks_live_in_their_buffers_across_updates_and_checkpoints() {
+    fn soft_update_is_eq_12() {
+        let mut target = [1.0f32, 2.0];
+        let source = [3.0f32, 6.0];
+        soft_update(&mut target, &source, 0.25);
+        // 0.25·3 + 0.75·1 = 1.5; 0.25·6 + 0.75·2 = 3.
+        assert_eq!(target, [1.5, 3.0]);
+        soft_update(&mut target, &source, 1.0);
+        assert_eq!(target, [3.0, 6.0]);
+    }
+
+    /// A torch copy of `net` (a 2FC net under `prefix`), for autograd to differentiate.
+    fn torch_net(d: &Ddpg, net: Net, prefix: &str, l: &Layout) -> (nn::VarStore, Mlp2) {
+        let mut vs = nn::VarStore::new(Device::Cpu);
+        let m = Mlp2::new(
+            &(vs.root() / prefix),
+            l.input as i64,
+            l.hidden as i64,
+            l.output as i64,
+        );
+        vs.copy(d.var_store(net)).unwrap();
+        (vs, m)
+    }
+
+    /// The var stores hold the parameters whenever they are read: after an update (where the
+    /// target has followed by Eq. 12), and across a save and a load, after which the loaded
+    /// DDPG acts and updates alike.
+    #[test]
+    fn the_var_stores_mirror_the_networks_across_updates_and_checkpoints() {
         let (cfg, mut ddpg) = tuned_without_belief(4);
-        let in_buffer = |vs: &nn::VarStore, flat: &Tensor| {
-            let parts: Vec<Tensor> = named_parameters(vs)
-                .iter()
-                .map(|(_, p)| p.reshape([-1]))
-                .collect();
-            Tensor::cat(&parts, 0).equal(flat)
-        };
         let check = |d: &Ddpg| {
-            assert!(in_buffer(&d.actor_vs, d.actor_opt.flat()));
-            assert!(in_buffer(&d.critic_vs, d.critic_opt.flat()));
-            assert!(in_buffer(&d.actor_target_vs, &d.target_pairs[0].0));
-            assert!(in_buffer(&d.critic_target_vs, &d.target_pairs[1].0));
+            for (i, &net) in NETS.iter().enumerate() {
+                let parts: Vec<Tensor> = named_parameters(d.var_store(net))
+                    .iter()
+                    .map(|(_, p)| p.reshape([-1]))
+                    .collect();
+                let held = Vec::<f32>::try_from(Tensor::cat(&parts, 0)).unwrap();
+                assert_eq!(held, d.nets[i].params, "{net:?}");
+            }
         };
         check(&ddpg);
-        assert!(
-            ddpg.target_pairs[0].0.equal(ddpg.actor_opt.flat()),
+        assert_eq!(
+            ddpg.nets[2].params, ddpg.nets[0].params,
             "targets start as copies"
         );
         let b = 32;
-        let state = Tensor::rand([b, cfg.ddpg_state_dim()], (Kind::Float, Device::Cpu));
+        let state = Tensor::rand([b, cfg.ddpg_state_dim()], cpu());
         let batch = Transitions {
             state: state.shallow_clone(),
-            action: Tensor::rand([b, 2], (Kind::Float, Device::Cpu)) * 2.0 - 1.0,
-            reward: Tensor::ones([b, 1], (Kind::Float, Device::Cpu)),
+            action: Tensor::rand([b, 2], cpu()) * 2.0 - 1.0,
+            reward: Tensor::ones([b, 1], cpu()),
             next_state: state.shallow_clone(),
-            terminated: Tensor::zeros([b, 1], (Kind::Float, Device::Cpu)),
+            terminated: Tensor::zeros([b, 1], cpu()),
         };
         let mu = ddpg.act(&state);
-        let target_before = ddpg.target_pairs[0].0.copy();
+        let target_before = ddpg.nets[2].params.clone();
         ddpg.update(&batch);
         check(&ddpg);
         assert!(!ddpg.act(&state).equal(&mu), "the update moved the actor");
-        let expected = &target_before + (ddpg.actor_opt.flat() - &target_before) * cfg.soft_update;
-        let err = (&ddpg.target_pairs[0].0 - expected)
-            .abs()
-            .max()
-            .double_value(&[]);
-        assert!(err < 1e-6, "Eq. 12 on the buffers: {err}");
+        for ((t, b), a) in ddpg.nets[2]
+            .params
+            .iter()
+            .zip(&target_before)
+            .zip(&ddpg.nets[0].params)
+        {
+            let expected = b + (a - b) * cfg.soft_update as f32;
+            assert!(
+                (t - expected).abs() < 1e-6,
+                "Eq. 12: {t} against {expected}"
+            );
+        }
 
         let dir = std::env::temp_dir().join(format!("explorer-ddpg-flat-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("actor.safetensors");
-        ddpg.actor_vs.save(&path).unwrap();
         let mut back = Ddpg::new(&cfg, Device::Cpu).unwrap();
-        back.actor_vs.load(&path).unwrap();
+        for (i, &net) in NETS.iter().enumerate() {
+            let path = dir.join(format!("{i}.safetensors"));
+            ddpg.var_store(net).save(&path).unwrap();
+            back.load_var_store(net, &path).unwrap();
+        }
         std::fs::remove_dir_all(&dir).unwrap();
         check(&back);
         assert!(
             back.act(&state).equal(&ddpg.act(&state)),
             "the loaded actor acts the same"
         );
-        back.update(&batch);
-        check(&back);
+        for (a, b) in ddpg.nets.iter().zip(&back.nets) {
+            assert_eq!(a.params, b.params);
+        }
     }
 
     /// A batch of transitions from `state` and `action` with the given reward.
     fn batch_from(state: &Tensor, action: &Tensor, reward: f64) -> Transitions {
         let b = state.size()[0];
-        let f = (Kind::Float, Device::Cpu);
         Transitions {
             state: state.shallow_clone(),
             action: action.shallow_clone(),
-            reward: Tensor::ones([b, 1], f) * reward,
+            reward: Tensor::ones([b, 1], cpu()) * reward,
             next_state: state.flip([0]),
-            terminated: Tensor::zeros([b, 1], f),
+            terminated: Tensor::zeros([b, 1], cpu()),
         }
     }
 
@@ -390,15 +618,15 @@ mod tests {
     /// that tests beside this one, drawing from torch's generator, cannot tell them apart).
     fn twin(cfg: &AgentConfig, d: &Ddpg) -> Ddpg {
         let mut t = Ddpg::new(cfg, Device::Cpu).unwrap();
-        t.actor_vs.copy(&d.actor_vs).unwrap();
-        t.critic_vs.copy(&d.critic_vs).unwrap();
-        t.actor_target_vs.copy(&d.actor_target_vs).unwrap();
-        t.critic_target_vs.copy(&d.critic_target_vs).unwrap();
+        for (a, b) in t.nets.iter_mut().zip(&d.nets) {
+            a.params.clone_from(&b.params);
+        }
+        t.mirrored.set(false);
         t
     }
 
     fn random_actions(b: i64) -> Tensor {
-        Tensor::rand([b, 2], (Kind::Float, Device::Cpu)) * 2.0 - 1.0
+        Tensor::rand([b, 2], cpu()) * 2.0 - 1.0
     }
 
     /// The actor step reads the critic as it was before the update: two updates whose
@@ -408,7 +636,7 @@ mod tests {
     fn the_actor_step_ascends_the_critic_before_this_updates_critic_step() {
         let (cfg, mut one) = tuned_without_belief(8);
         let mut two = twin(&cfg, &one);
-        let state = Tensor::rand([64, cfg.ddpg_state_dim()], (Kind::Float, Device::Cpu));
+        let state = Tensor::rand([64, cfg.ddpg_state_dim()], cpu());
         let action = random_actions(64);
         let low = batch_from(&state, &action, -5.0);
         let high = batch_from(&state, &action, 5.0);
@@ -424,51 +652,64 @@ mod tests {
         assert!(!one.act(&state).equal(&two.act(&state)));
     }
 
-    /// The gradients of the critic's loss (Eq. 14) and the actor's (Eq. 13), by autograd,
-    /// flattened in each optimizer's order.
-    fn autograd_gradients(d: &Ddpg, b: &Transitions) -> (Tensor, Tensor) {
+    /// The actions, Q values, and the gradients of the critic's loss (Eq. 14) and the actor's
+    /// (Eq. 13), by torch and autograd, the gradients flattened in each optimizer's order.
+    fn by_torch(d: &Ddpg, b: &Transitions) -> (Tensor, Tensor, Tensor, Tensor) {
+        let (al, cl) = (&d.actor_layout, &d.critic_layout);
+        let (actor_vs, actor) = torch_net(d, Net::Actor, "actor", al);
+        let (critic_vs, critic) = torch_net(d, Net::Critic, "critic", cl);
+        let (_a, actor_target) = torch_net(d, Net::ActorTarget, "actor", al);
+        let (_c, critic_target) = torch_net(d, Net::CriticTarget, "critic", cl);
+        let mu = |net: &Mlp2, s: &Tensor| net.forward(s).tanh();
+        let q = |net: &Mlp2, s: &Tensor, a: &Tensor| net.forward(&Tensor::cat(&[s, a], 1));
         let target: Tensor = tch::no_grad(|| {
-            let next_q = d
-                .critic_target
-                .forward(&b.next_state, &d.actor_target.forward(&b.next_state));
+            let next_q = q(
+                &critic_target,
+                &b.next_state,
+                &mu(&actor_target, &b.next_state),
+            );
             &b.reward * d.reward_scale + (1.0 - &b.terminated) * next_q * d.gamma
         });
-        let grads = |loss: &Tensor, opt: &Adam| {
-            let params: Vec<&Tensor> = opt.parameters().iter().map(|(_, p)| p).collect();
-            let g = Tensor::run_backward(&[loss], &params, false, false);
+        let grads = |loss: &Tensor, vs: &nn::VarStore| {
+            let params: Vec<Tensor> = named_parameters(vs).into_iter().map(|(_, p)| p).collect();
+            let refs: Vec<&Tensor> = params.iter().collect();
+            let g = Tensor::run_backward(&[loss], &refs, false, false);
             let parts: Vec<Tensor> = g.iter().map(|g| g.reshape([-1])).collect();
             Tensor::cat(&parts, 0)
         };
-        let critic_loss = (d.critic.forward(&b.state, &b.action) - target)
+        let critic_loss = (q(&critic, &b.state, &b.action) - target)
             .square()
             .mean(Kind::Float);
-        let actor_loss = -d
-            .critic
-            .forward(&b.state, &d.actor.forward(&b.state))
-            .mean(Kind::Float);
+        let actor_loss = -q(&critic, &b.state, &mu(&actor, &b.state)).mean(Kind::Float);
         (
-            grads(&critic_loss, &d.critic_opt),
-            grads(&actor_loss, &d.actor_opt),
+            tch::no_grad(|| mu(&actor, &b.state)),
+            tch::no_grad(|| q(&critic, &b.state, &b.action)),
+            grads(&critic_loss, &critic_vs),
+            grads(&actor_loss, &actor_vs),
         )
     }
 
-    /// The hand-written backward passes give autograd's gradients, to rounding, with the
-    /// ReLUs active and inactive, at every level of the batch's rewards.
+    /// μ, Q and the hand-written backward passes give torch's values and autograd's
+    /// gradients, to rounding, with the ReLUs active and inactive, at every level of the
+    /// batch's rewards.
     #[test]
-    fn the_hand_written_gradients_are_autograds() {
+    fn the_networks_and_hand_written_gradients_are_torchs() {
         let (cfg, mut ddpg) = tuned_without_belief(11);
+        let gap = |a: &Tensor, b: &Tensor| (a - b).abs().max().double_value(&[]);
         for k in 0..3 {
-            let state = Tensor::randn([64, cfg.ddpg_state_dim()], (Kind::Float, Device::Cpu));
+            let state = Tensor::randn([64, cfg.ddpg_state_dim()], cpu());
             let mut b = batch_from(&state, &random_actions(64), k as f64 - 1.0);
-            b.terminated = Tensor::rand([64, 1], (Kind::Float, Device::Cpu)).round();
-            let (critic, actor) = autograd_gradients(&ddpg, &b);
+            b.terminated = Tensor::rand([64, 1], cpu()).round();
+            let (mu, q, critic, actor) = by_torch(&ddpg, &b);
+            assert!(gap(&ddpg.act(&b.state), &mu) < 1e-5, "μ");
+            assert!(gap(&ddpg.q_value(&b.state, &b.action), &q) < 1e-4, "Q");
             ddpg.update(&b);
             for (name, by_hand, reference) in [
-                ("critic", &ddpg.critic_grads.flat, &critic),
-                ("actor", &ddpg.actor_grads.flat, &actor),
+                ("critic", &ddpg.critic_grad, &critic),
+                ("actor", &ddpg.actor_grad, &actor),
             ] {
                 let scale = reference.abs().max().double_value(&[]);
-                let err = (by_hand - reference).abs().max().double_value(&[]);
+                let err = gap(&Tensor::from_slice(by_hand), reference);
                 assert!(scale > 1e-6, "{name}: a gradient to compare");
                 assert!(
                     err <= 1e-5 * scale,
@@ -482,13 +723,13 @@ mod tests {
     fn an_update_moves_q_towards_the_td_target_and_targets_lag() {
         let (cfg, mut ddpg) = tuned_without_belief(3);
         let b = 64;
-        let state = Tensor::rand([b, cfg.ddpg_state_dim()], (Kind::Float, Device::Cpu));
+        let state = Tensor::rand([b, cfg.ddpg_state_dim()], cpu());
         let batch = Transitions {
             state: state.shallow_clone(),
-            action: Tensor::rand([b, 2], (Kind::Float, Device::Cpu)) * 2.0 - 1.0,
-            reward: Tensor::ones([b, 1], (Kind::Float, Device::Cpu)) * 10.0,
+            action: Tensor::rand([b, 2], cpu()) * 2.0 - 1.0,
+            reward: Tensor::ones([b, 1], cpu()) * 10.0,
             next_state: state.shallow_clone(),
-            terminated: Tensor::ones([b, 1], (Kind::Float, Device::Cpu)),
+            terminated: Tensor::ones([b, 1], cpu()),
         };
         // Terminal transitions: the target is reward_scale·R = 1 exactly.
         let before = ddpg.update(&batch).critic;
@@ -497,12 +738,18 @@ mod tests {
             last = ddpg.update(&batch).critic;
         }
         assert!(last < 0.1 * before, "critic loss {before} → {last}");
-        let online = ddpg.actor_vs.variables();
-        let target = ddpg.actor_target_vs.variables();
-        let gap: f64 = online
+        let gap = ddpg.nets[0]
+            .params
             .iter()
-            .map(|(k, v)| (v - &target[k]).abs().max().double_value(&[]))
-            .fold(0.0, f64::max);
+            .zip(&ddpg.nets[2].params)
+            .map(|(a, t)| (a - t).abs())
+            .fold(0.0f32, f32::max);
         assert!(gap > 0.0, "the target must lag behind the online actor");
+    }
+
+    #[test]
+    fn a_device_other_than_the_cpu_is_refused() {
+        let e = Ddpg::new(&AgentConfig::tuned(), Device::Cuda(0)).unwrap_err();
+        assert!(e.to_string().contains("CPU"), "{e}");
     }
 }

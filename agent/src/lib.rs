@@ -6,7 +6,8 @@
 //! - [`time_scale`]: time scales in seconds of flight, converted with a level's τ.
 //! - [`optim`], [`gaussian`], [`mlp`]: the building blocks (AdaDelta and Adam on tensors).
 //! - [`belief`]: generative model, recognition LSTM, ELBO, sequence memory, online filter.
-//! - [`ddpg`], [`replay`], [`noise`]: the actor-critic.
+//! - [`ddpg`], [`dense`], [`replay`], [`noise`]: the actor-critic (its networks computed in
+//!   Rust memory).
 //! - [`coverage`]: the search memory (what the own radar has swept) and its intrinsic reward.
 //! - [`agent`], [`checkpoint`]: the agent as one value, atomic files and checkpoints.
 //! - [`selection`]: checkpoint selection on validation seeds.
@@ -20,6 +21,7 @@ pub mod cli;
 pub mod config;
 pub mod coverage;
 pub mod ddpg;
+pub mod dense;
 pub mod env;
 pub mod eval;
 pub mod gaussian;

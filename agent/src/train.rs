@@ -906,6 +906,7 @@ pub fn stop_on_ctrl_c(stop: Arc<AtomicBool>) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::ddpg::Net;
     use tch::Kind;
 
     fn transitions(cfg: &AgentConfig, n: i64) -> Transitions {
@@ -1014,14 +1015,8 @@ mod tests {
                 .ddpg
                 .update(&l.replay.sample(cfg.batch_size, &mut rng));
         }
-        for (vs, reference_vs) in [
-            (&l.agent.ddpg.actor_vs, &reference.ddpg.actor_vs),
-            (&l.agent.ddpg.critic_vs, &reference.ddpg.critic_vs),
-            (
-                &l.agent.ddpg.critic_target_vs,
-                &reference.ddpg.critic_target_vs,
-            ),
-        ] {
+        for net in [Net::Actor, Net::Critic, Net::CriticTarget] {
+            let (vs, reference_vs) = (l.agent.ddpg.var_store(net), reference.ddpg.var_store(net));
             for ((name, a), (_, b)) in named(vs).iter().zip(named(reference_vs)) {
                 assert!(a.equal(&b), "{name} differs from the sequential updates");
             }

@@ -61,31 +61,44 @@ impl Adam {
         &self.flat
     }
 
-    /// One update from the gradient of the whole buffer, `g`, laid out like [`Adam::flat`].
-    pub fn apply_flat(&mut self, g: &Tensor) {
-        let n = self.g.len();
-        g.copy_data(&mut self.g, n);
-        let whole = 0..n;
-        self.step(std::slice::from_ref(&whole));
+    /// One step of every element of parameters held by the caller, `x`, from the gradient
+    /// `g`, both laid out like [`Adam::flat`] (DDPG keeps its parameters in Rust memory,
+    /// docs/agent.md Sec. 3); [`Adam::flat`] is left as it was.
+    pub fn step_slice(&mut self, x: &mut [f32], g: &[f32]) {
+        assert!(
+            x.len() == self.m.len() && g.len() == x.len(),
+            "Adam: a buffer of another size"
+        );
+        let whole = 0..x.len();
+        self.pass(x, g, std::slice::from_ref(&whole));
     }
 
-    /// One step of the elements in `ranges`, whose gradient is in `self.g`:
+    /// One step of the elements in `ranges`, whose gradient is in `self.g`, on the buffer.
+    fn step(&mut self, ranges: &[Range<usize>]) {
+        let n = self.x.len();
+        let (mut x, g) = (std::mem::take(&mut self.x), std::mem::take(&mut self.g));
+        self.flat.copy_data(&mut x, n);
+        self.pass(&mut x, &g, ranges);
+        let t = Tensor::from_slice(&x).to_device(self.flat.device());
+        tch::no_grad(|| self.flat.shallow_clone().copy_(&t));
+        (self.x, self.g) = (x, g);
+    }
+
+    /// The step of the elements of `x` in `ranges` from the gradient `g`:
     ///
     ///   m ← m + (1 − β₁)(g − m),  v ← v + (1 − β₂)(g² − v),
     ///   x ← x + (−lr/(1 − β₁ᵗ)) · m / (√v / √(1 − β₂ᵗ) + ε),
     ///
     /// the update above with the bias corrections moved onto scalars.
-    fn step(&mut self, ranges: &[Range<usize>]) {
+    fn pass(&mut self, x: &mut [f32], g: &[f32], ranges: &[Range<usize>]) {
         self.t += 1;
         let t = self.t as i32;
         let c1 = 1.0 - self.beta1.powi(t);
         let c2 = 1.0 - self.beta2.powi(t);
         let (w1, w2) = ((1.0 - self.beta1) as f32, (1.0 - self.beta2) as f32);
         let (step, root_c2, eps) = ((-self.lr / c1) as f32, c2.sqrt() as f32, self.eps as f32);
-        let n = self.x.len();
-        self.flat.copy_data(&mut self.x, n);
         for r in ranges {
-            let (x, g) = (&mut self.x[r.clone()], &self.g[r.clone()]);
+            let (x, g) = (&mut x[r.clone()], &g[r.clone()]);
             let (m, v) = (&mut self.m[r.clone()], &mut self.v[r.clone()]);
             for (((x, &g), m), v) in x.iter_mut().zip(g).zip(m).zip(v) {
                 *m += w1 * (g - *m);
@@ -93,8 +106,6 @@ impl Adam {
                 *x += (*m * step) / (v.sqrt() / root_c2 + eps);
             }
         }
-        let x = Tensor::from_slice(&self.x).to_device(self.flat.device());
-        tch::no_grad(|| self.flat.shallow_clone().copy_(&x));
     }
 }
 
