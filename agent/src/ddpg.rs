@@ -74,12 +74,14 @@ struct Scratch {
     za: Vec<f32>,
     /// A critic's first layer.
     zc: Vec<f32>,
-    /// An actor's output before tanh, then its ∂L.
+    /// ∂L at the actor's output before tanh.
     pre: Vec<f32>,
     /// μ(S) or μ'(S').
     mu: Vec<f32>,
     /// A critic's output, then its ∂L.
     q: Vec<f32>,
+    /// Q'(S', μ'(S')), then the TD target.
+    target: Vec<f32>,
     /// ∂L/∂z of the actor and of the critic.
     dza: Vec<f32>,
     dzc: Vec<f32>,
@@ -201,8 +203,8 @@ impl Ddpg {
     /// Loads `net`'s parameters from the safetensors file `path`, written from
     /// [`Ddpg::var_store`].
     pub fn load_var_store(&mut self, net: Net, path: &Path) -> Result<()> {
-        // The other three mirrored first: the mirror is marked current for all four.
-        self.var_store(net);
+        // The file is now both the var store and the Rust copy; the others' mirror stays as
+        // it was, current or due.
         let s = &mut self.nets[net as usize];
         s.vs.load(path)
             .with_context(|| format!("load {}", path.display()))?;
@@ -213,25 +215,28 @@ impl Ddpg {
     /// μ(S) for a batch of states `[n, d]`.
     pub fn act(&self, state: &Tensor) -> Tensor {
         let (s, n) = rows_of(state, self.actor_layout.input);
-        let (mut z, mut y) = (Vec::new(), Vec::new());
-        let mu = actor_forward(
+        let (mut z, mut mu) = (Vec::new(), Vec::new());
+        let d = self.actor_layout.input;
+        let p = &self.stored(Net::Actor).params;
+        actor_forward(
             &self.actor_layout,
-            &self.stored(Net::Actor).params,
-            Mat::rows(&s, n, self.actor_layout.input, self.actor_layout.input),
+            p,
+            Mat::rows(&s, n, d, d),
             &mut z,
-            &mut y,
+            &mut mu,
         );
-        Tensor::from_slice(mu).view([n as i64, ACTION_DIM])
+        Tensor::from_slice(&mu).view([n as i64, ACTION_DIM])
     }
 
     /// Q(S, A) for states `[n, d]` and actions `[n, 2]`.
     pub fn q_value(&self, state: &Tensor, action: &Tensor) -> Tensor {
-        let l = &self.critic_layout;
-        let (x, n) = rows_of(&Tensor::cat(&[state, action], 1), l.input);
+        let (l, d) = (&self.critic_layout, self.actor_layout.input);
+        let (s, n) = rows_of(state, d);
+        let (a, _) = rows_of(action, ACTION_DIM as usize);
         let (mut z, mut q) = (vec![0.0; n * l.hidden], vec![0.0; n]);
         let p = &self.stored(Net::Critic).params;
-        l.pre_activation(p, Mat::rows(&x, n, l.input, l.input), 0, Base::Bias, &mut z);
-        l.finish(p, &mut z, n, &mut q);
+        l.pre_activation(p, Mat::rows(&s, n, d, d), 0, Base::Bias, &mut z);
+        critic_forward(l, p, Base::Held, Mat::rows(&a, n, 2, 2), &mut z, &mut q);
         Tensor::from_slice(&q).view([n as i64, 1])
     }
 
@@ -286,13 +291,11 @@ impl Ddpg {
         let (al, cl, sc) = (&self.actor_layout, &self.critic_layout, &mut self.scratch);
         let [actor, critic, ..] = &mut self.nets;
         let (b, d, ha, hc) = (batch.b, batch.d, al.hidden, cl.hidden);
-        let mu = actor_forward(al, &actor.params, batch.state(), &mut sc.za, &mut sc.pre);
-        sized(&mut sc.mu, b * 2).copy_from_slice(mu);
+        actor_forward(al, &actor.params, batch.state(), &mut sc.za, &mut sc.mu);
         let zc = sized(&mut sc.zc, b * hc);
-        let mu = Mat::rows(&sc.mu, b, 2, 2);
-        cl.pre_activation(&critic.params, mu, d, Base::Rows(&sc.lead), zc);
         let q = sized(&mut sc.q, b);
-        cl.finish(&critic.params, zc, b, q);
+        let mu = Mat::rows(&sc.mu, b, 2, 2);
+        critic_forward(cl, &critic.params, Base::Rows(&sc.lead), mu, zc, q);
         let loss = -q.iter().map(|&v| f64::from(v)).sum::<f64>() / b as f64;
         // ∂L/∂Q = −1/B, the same for every row (one row, broadcast), through the critic to
         // its action columns, then through tanh.
@@ -323,35 +326,38 @@ impl Ddpg {
     fn critic_step(&mut self, batch: &Batch<'_>) -> f64 {
         let (al, cl, sc) = (&self.actor_layout, &self.critic_layout, &mut self.scratch);
         let [_, critic, actor_target, critic_target] = &mut self.nets;
-        let (b, d, hc) = (batch.b, batch.d, cl.hidden);
+        let (b, hc) = (batch.b, cl.hidden);
         let s2 = batch.next_state();
-        let mu2 = actor_forward(al, &actor_target.params, s2, &mut sc.za, &mut sc.pre);
-        sized(&mut sc.mu, b * 2).copy_from_slice(mu2);
+        actor_forward(al, &actor_target.params, s2, &mut sc.za, &mut sc.mu);
         let zc = sized(&mut sc.zc, b * hc);
         cl.pre_activation(&critic_target.params, s2, 0, Base::Bias, zc);
+        // Q'(S', μ'(S')), then the TD target y in its place.
+        let target = sized(&mut sc.target, b);
         let mu2 = Mat::rows(&sc.mu, b, 2, 2);
-        cl.pre_activation(&critic_target.params, mu2, d, Base::Held, zc);
-        let q = sized(&mut sc.q, b);
-        cl.finish(&critic_target.params, zc, b, q);
+        critic_forward(cl, &critic_target.params, Base::Held, mu2, zc, target);
         let (scale, gamma) = (self.reward_scale as f32, self.gamma as f32);
-        for (r, next_q) in q.iter_mut().enumerate() {
+        for (r, next_q) in target.iter_mut().enumerate() {
             let (reward, done) = batch.reward_and_done(r);
             *next_q = reward * scale + (1.0 - done) * *next_q * gamma;
         }
-        let target = std::mem::take(&mut sc.q);
         let zc = sized(&mut sc.zc, b * hc);
-        cl.pre_activation(&critic.params, batch.action(), d, Base::Rows(&sc.lead), zc);
-        let q = sized(&mut sc.mu, b);
-        cl.finish(&critic.params, zc, b, q);
-        // ∂L/∂Q = 2 (Q − y) / B.
+        let q = sized(&mut sc.q, b);
+        critic_forward(
+            cl,
+            &critic.params,
+            Base::Rows(&sc.lead),
+            batch.action(),
+            zc,
+            q,
+        );
+        // ∂L/∂Q = 2 (Q − y) / B, in Q's place.
         let mut loss = 0.0;
-        for (q, &y) in q.iter_mut().zip(&target) {
+        for (q, &y) in q.iter_mut().zip(&sc.target) {
             let err = *q - y;
             loss += f64::from(err) * f64::from(err);
             *q = err * (2.0 / b as f32);
         }
-        sc.q = target;
-        let dq = &sc.mu[..b];
+        let dq = &sc.q[..b];
         cl.hidden_gradient(&critic.params, &sc.zc, b, dq, sized(&mut sc.dzc, b * hc));
         cl.parameter_gradient(
             batch.state_action(),
@@ -447,15 +453,9 @@ fn rows_of(t: &Tensor, width: usize) -> (Vec<f32>, usize) {
     (v, n)
 }
 
-/// μ(x) = tanh(2FC(x)) for the actor of layout `l` and parameters `p`; `z` and `y` are its
-/// working memory, and `y` holds the result, which is returned.
-fn actor_forward<'y>(
-    l: &Layout,
-    p: &[f32],
-    x: Mat<'_>,
-    z: &mut Vec<f32>,
-    y: &'y mut Vec<f32>,
-) -> &'y [f32] {
+/// μ(x) = tanh(2FC(x)) into `y`, for the actor of layout `l` and parameters `p`; `z` keeps
+/// the hidden layer.
+fn actor_forward(l: &Layout, p: &[f32], x: Mat<'_>, z: &mut Vec<f32>, y: &mut Vec<f32>) {
     let n = x.nrows();
     let z = sized(z, n * l.hidden);
     l.pre_activation(p, x, 0, Base::Bias, z);
@@ -464,7 +464,22 @@ fn actor_forward<'y>(
     for v in y.iter_mut() {
         *v = v.tanh();
     }
-    y
+}
+
+/// Q into `q` for the critic of layout `l` and parameters `p`, from its first layer's share of
+/// the states, `base`, and the actions' columns: z ← base + A W₁[:, d..]ᵀ, then the ReLU (kept
+/// in `z`) and the output layer.
+fn critic_forward(
+    l: &Layout,
+    p: &[f32],
+    base: Base<'_>,
+    actions: Mat<'_>,
+    z: &mut [f32],
+    q: &mut [f32],
+) {
+    let rows = actions.nrows();
+    l.pre_activation(p, actions, l.input - ACTION_DIM as usize, base, z);
+    l.finish(p, z, rows, q);
 }
 
 /// Eq. 12: θ' ← σ θ + (1 − σ) θ', as θ' + σ (θ − θ').
