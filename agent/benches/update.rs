@@ -27,7 +27,7 @@ fn arg(name: &str, default: f64) -> f64 {
 
 fn filled_replay(cfg: &AgentConfig) -> ReplayBuffer {
     let d = cfg.ddpg_state_dim();
-    let mut r = ReplayBuffer::new(20_000, d, ACTION_DIM, Device::Cpu);
+    let mut r = ReplayBuffer::new(20_000, d as usize, ACTION_DIM as usize);
     let f = (Kind::Float, Device::Cpu);
     for _ in 0..20 {
         r.push(&Transitions {
@@ -51,9 +51,10 @@ fn ddpg_rate(cfg: &AgentConfig, seconds: f64) -> f64 {
         let until = Duration::from_secs_f64(seconds);
         let started = Instant::now();
         let mut n = 0u64;
+        let mut rows = Vec::new();
         while started.elapsed() < until {
-            let b = replay.sample(cfg.batch_size, &mut rng);
-            agent.ddpg.update(&b);
+            replay.sample_rows(cfg.batch_size, &mut rng, &mut rows);
+            agent.ddpg.update_rows(&rows);
             n += 1;
         }
         n as f64 / started.elapsed().as_secs_f64()

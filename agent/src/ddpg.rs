@@ -240,27 +240,37 @@ impl Ddpg {
         Tensor::from_slice(&q).view([n as i64, 1])
     }
 
-    /// One update of actor (Eq. 13), critic (Eq. 14) and targets (Eq. 12). The actor step
-    /// comes first and ascends the critic as it is before this update's critic step
-    /// (docs/agent.md Sec. 3, "The actor step first"); the part of the critic's first layer
-    /// from the batch's states is the same in both steps' passes and computed once.
+    /// [`Ddpg::update_rows`] on a batch given as tensors.
     pub fn update(&mut self, b: &Transitions) -> DdpgLosses {
-        let (bs, d) = (b.state.size()[0] as usize, self.actor_layout.input);
+        let rows = b.rows();
+        let n = rows.numel();
+        let mut buf = std::mem::take(&mut self.scratch.rows);
+        rows.to_kind(tch::Kind::Float)
+            .contiguous()
+            .copy_data(sized(&mut buf, n), n);
+        let losses = self.update_rows(&buf);
+        self.scratch.rows = buf;
+        losses
+    }
+
+    /// One update of actor (Eq. 13), critic (Eq. 14) and targets (Eq. 12) on a batch of
+    /// replay rows S | A | R | S' | terminated, one after another, as
+    /// [`crate::replay::ReplayBuffer::sample_rows`] writes them. The actor step comes first
+    /// and ascends the critic as it is before this update's critic step (docs/agent.md
+    /// Sec. 3, "The actor step first"); the part of the critic's first layer from the
+    /// batch's states is the same in both steps' passes and computed once.
+    pub fn update_rows(&mut self, rows: &[f32]) -> DdpgLosses {
+        let d = self.actor_layout.input;
         let width = 2 * d + ACTION_DIM as usize + 2;
+        assert!(
+            !rows.is_empty() && rows.len() % width == 0,
+            "a batch of DDPG's row width {width}, not {} floats",
+            rows.len()
+        );
+        let bs = rows.len() / width;
         let sc = &mut self.scratch;
-        let all = Tensor::cat(
-            &[&b.state, &b.action, &b.reward, &b.next_state, &b.terminated],
-            1,
-        );
-        assert_eq!(
-            all.size(),
-            [bs as i64, width as i64],
-            "a batch of DDPG's widths"
-        );
-        all.copy_data(sized(&mut sc.rows, bs * width), bs * width);
-        let rows = std::mem::take(&mut sc.rows);
         let batch = Batch {
-            rows: &rows,
+            rows,
             b: bs,
             d,
             width,
@@ -275,7 +285,6 @@ impl Ddpg {
         );
         let actor = self.actor_step(&batch);
         let critic = self.critic_step(&batch);
-        self.scratch.rows = rows;
         let [a, c, at, ct] = &mut self.nets;
         soft_update(&mut at.params, &a.params, self.soft_update);
         soft_update(&mut ct.params, &c.params, self.soft_update);
@@ -613,6 +622,45 @@ mod tests {
             "the loaded actor acts the same"
         );
         for (a, b) in ddpg.nets.iter().zip(&back.nets) {
+            assert_eq!(a.params, b.params);
+        }
+    }
+
+    /// The training loop's path, replay rows gathered into a buffer and read in place, makes
+    /// the same update as a batch of tensors of the transitions that its generator drew.
+    #[test]
+    fn an_update_from_replay_rows_is_the_update_from_the_drawn_transitions() {
+        use rand::Rng;
+        let (cfg, mut ddpg) = tuned_without_belief(4);
+        let mut twin = twin(&cfg, &ddpg);
+        let d = cfg.ddpg_state_dim();
+        let mut replay = crate::replay::ReplayBuffer::new(64, d as usize, 2);
+        let state = Tensor::rand([40, d], cpu());
+        let mut stored = batch_from(&state, &random_actions(40), 0.0);
+        stored.reward = Tensor::randn([40, 1], cpu());
+        stored.terminated = Tensor::rand([40, 1], cpu()).ge(0.7).to_kind(Kind::Float);
+        replay.push(&stored);
+        let mut rows = Vec::new();
+        replay.sample_rows(32, &mut rand_pcg::Pcg64Mcg::new(5), &mut rows);
+        assert_eq!(rows.len(), 32 * replay.width());
+        // The same generator's draws, uniform in 0..40, pick the tensors' rows.
+        let mut rng = rand_pcg::Pcg64Mcg::new(5);
+        let drawn: Vec<i64> = (0..32).map(|_| rng.random_range(0..40i64)).collect();
+        let idx = Tensor::from_slice(&drawn);
+        let pick = |t: &Tensor| t.index_select(0, &idx);
+        let tensors = Transitions {
+            state: pick(&stored.state),
+            action: pick(&stored.action),
+            reward: pick(&stored.reward),
+            next_state: pick(&stored.next_state),
+            terminated: pick(&stored.terminated),
+        };
+        let (by_rows, by_tensors) = (ddpg.update_rows(&rows), twin.update(&tensors));
+        assert_eq!(
+            (by_rows.critic, by_rows.actor),
+            (by_tensors.critic, by_tensors.actor)
+        );
+        for (a, b) in ddpg.nets.iter().zip(&twin.nets) {
             assert_eq!(a.params, b.params);
         }
     }

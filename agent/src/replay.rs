@@ -1,11 +1,12 @@
-//! DDPG's replay memory (Table 2: 3e5 transitions): preallocated tensors and a ring index
-//! ([`TensorRing`]), the shape of tch-rs's DDPG example.
+//! DDPG's replay memory (Table 2: 3e5 transitions): a ring of rows in Rust memory, one row per
+//! transition, S | A | R | S' | terminated, so that a batch is one gather of rows
+//! (docs/agent.md Sec. 3, "Replay memory") that DDPG's update reads in place.
 
 use anyhow::Result;
 use std::collections::HashMap;
-use tch::{Device, Kind, Tensor};
+use tch::{Kind, Tensor};
 
-use crate::tensor_ring::TensorRing;
+use crate::tensor_ring::RingIndex;
 
 /// A batch of transitions (S, A, R, S', terminated).
 #[derive(Debug)]
@@ -23,66 +24,103 @@ pub struct Transitions {
     pub terminated: Tensor,
 }
 
+impl Transitions {
+    /// The batch as rows S | A | R | S' | terminated, `[B, 2d + 4]`.
+    pub fn rows(&self) -> Tensor {
+        Tensor::cat(
+            &[
+                &self.state,
+                &self.action,
+                &self.reward,
+                &self.next_state,
+                &self.terminated,
+            ],
+            1,
+        )
+    }
+}
+
 /// The fields of a stored transition, in the order of a row, with their checkpoint names.
 const FIELDS: [&str; 5] = ["state", "action", "reward", "next_state", "terminated"];
 
-/// The ring buffer. Each transition is one row of one tensor, S | A | R | S' | terminated, so
-/// that a batch is one gather (docs/agent.md Sec. 3) and its fields are views of it.
+/// The ring buffer: `capacity` rows of `width` floats, the oldest overwritten when full.
 #[derive(Debug)]
 pub struct ReplayBuffer {
-    ring: TensorRing,
+    rows: Vec<f32>,
     /// The width of each field in a row, in [`FIELDS`] order.
-    widths: [i64; 5],
+    widths: [usize; 5],
+    width: usize,
+    index: RingIndex,
 }
 
 impl ReplayBuffer {
-    /// Room for `capacity` transitions of states of width `state_dim`.
-    pub fn new(capacity: usize, state_dim: i64, action_dim: i64, device: Device) -> ReplayBuffer {
-        let c = capacity as i64;
+    /// Room for `capacity` (> 0) transitions of states of width `state_dim`. The rows are
+    /// zeroed memory that the system maps on first write.
+    pub fn new(capacity: usize, state_dim: usize, action_dim: usize) -> ReplayBuffer {
         let widths = [state_dim, action_dim, 1, state_dim, 1];
-        let row: i64 = widths.iter().sum();
+        let width = widths.iter().sum();
         ReplayBuffer {
-            ring: TensorRing::new(
-                "replay",
-                c,
-                vec![("rows", Tensor::zeros([c, row], (Kind::Float, device)), 0)],
-            ),
+            rows: vec![0.0; capacity * width],
             widths,
+            width,
+            index: RingIndex::new(capacity),
         }
+    }
+
+    /// Floats per row: 2d + action width + 2.
+    pub fn width(&self) -> usize {
+        self.width
     }
 
     /// Transitions stored.
     pub fn len(&self) -> usize {
-        self.ring.len()
+        self.index.len()
     }
 
     /// Whether nothing is stored.
     pub fn is_empty(&self) -> bool {
-        self.ring.is_empty()
+        self.index.is_empty()
     }
 
     /// Forgets every transition.
     pub fn clear(&mut self) {
-        self.ring.clear();
+        self.index.clear();
     }
 
     /// Appends a batch of `k` transitions, overwriting the oldest when full.
     pub fn push(&mut self, t: &Transitions) {
-        let row = Tensor::cat(
-            &[&t.state, &t.action, &t.reward, &t.next_state, &t.terminated],
-            1,
+        let rows = t.rows().to_kind(Kind::Float).contiguous();
+        let k = rows.size()[0] as usize;
+        assert_eq!(
+            rows.size()[1] as usize,
+            self.width,
+            "a transition of the replay's widths"
         );
-        self.ring.push(&[&row]);
+        let mut new = vec![0.0; k * self.width];
+        rows.copy_data(&mut new, k * self.width);
+        for (row, slot) in new.chunks_exact(self.width).zip(self.index.advance(k)) {
+            let at = slot * self.width;
+            self.rows[at..at + self.width].copy_from_slice(row);
+        }
     }
 
-    /// `batch` transitions drawn uniformly with replacement by `rng`: one gather of rows,
-    /// whose fields are views.
+    /// Writes `batch` transitions drawn uniformly with replacement by `rng` into `out`, one
+    /// row after another (`batch` × [`ReplayBuffer::width`] floats).
+    pub fn sample_rows(&self, batch: usize, rng: &mut impl rand::Rng, out: &mut Vec<f32>) {
+        out.clear();
+        out.reserve(batch * self.width);
+        for slot in self.index.draw(batch, rng) {
+            let at = slot * self.width;
+            out.extend_from_slice(&self.rows[at..at + self.width]);
+        }
+    }
+
+    /// `batch` transitions drawn as by [`ReplayBuffer::sample_rows`], as tensors whose
+    /// fields are views of one `[batch, width]` tensor.
     pub fn sample(&self, batch: usize, rng: &mut impl rand::Rng) -> Transitions {
-        let rows = self
-            .ring
-            .sample(batch, rng)
-            .pop()
-            .expect("one column of rows");
+        let mut rows = Vec::new();
+        self.sample_rows(batch, rng, &mut rows);
+        let rows = Tensor::from_slice(&rows).view([batch as i64, self.width as i64]);
         let [state, action, reward, next_state, terminated] = self.fields(&rows);
         Transitions {
             state,
@@ -97,50 +135,47 @@ impl ReplayBuffer {
     fn fields(&self, rows: &Tensor) -> [Tensor; 5] {
         let mut start = 0;
         self.widths.map(|w| {
-            let v = rows.narrow(1, start, w);
-            start += w;
+            let v = rows.narrow(1, start, w as i64);
+            start += w as i64;
             v
         })
     }
 
-    /// The buffer's tensors and counters, named, for a checkpoint: each field as a tensor of
-    /// its own (`replay.state`, …, as before rows were one tensor), and the counters.
+    /// Every row, `[capacity, width]`, a copy.
+    fn all_rows(&self) -> Tensor {
+        let capacity = self.index.capacity() as i64;
+        Tensor::from_slice(&self.rows).view([capacity, self.width as i64])
+    }
+
+    /// The buffer's fields and counters, named, for a checkpoint: each field as a tensor of
+    /// its own (`replay.state`, …, `[capacity, w]`), and `replay.counters` (length, next row).
     pub fn state(&self) -> Vec<(String, Tensor)> {
-        let rows = self.ring.column(0);
-        let mut out: Vec<(String, Tensor)> = FIELDS
+        let rows = self.all_rows();
+        FIELDS
             .iter()
-            .zip(self.fields(rows))
+            .zip(self.fields(&rows))
             .map(|(name, v)| (format!("replay.{name}"), v.contiguous()))
-            .collect();
-        out.extend(
-            self.ring
-                .state()
-                .into_iter()
-                .filter(|(name, _)| name.as_str() != "replay.rows"),
-        );
-        out
+            .chain([self.index.state("replay")])
+            .collect()
     }
 
     /// Restores [`ReplayBuffer::state`].
     pub fn load_state(&mut self, named: &HashMap<String, Tensor>) -> Result<()> {
-        let rows = self.ring.column(0);
-        for (name, mut view) in FIELDS.iter().zip(self.fields(rows)) {
+        let rows = self.all_rows();
+        for (name, mut view) in FIELDS.iter().zip(self.fields(&rows)) {
             crate::optim::restore_into(named, &format!("replay.{name}"), &mut view)?;
         }
-        // The ring restores its counters; its rows, just written field by field, are given
-        // as themselves (a copy onto itself is none).
-        let mut rest: HashMap<String, Tensor> = HashMap::new();
-        rest.insert("replay.rows".into(), rows.shallow_clone());
-        if let Some(c) = named.get("replay.counters") {
-            rest.insert("replay.counters".into(), c.shallow_clone());
-        }
-        self.ring.load_state(&rest)
+        self.index.load_state("replay", named)?;
+        let n = self.rows.len();
+        rows.copy_data(&mut self.rows, n);
+        Ok(())
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use tch::Device;
 
     fn transitions(k: i64, base: f64) -> Transitions {
         let f = (Kind::Float, Device::Cpu);
@@ -159,7 +194,7 @@ mod tests {
     /// Every sampled row is a stored transition, field for field, whatever rows are drawn.
     #[test]
     fn a_sampled_row_is_a_stored_transition_field_for_field() {
-        let mut r = ReplayBuffer::new(8, 3, 2, Device::Cpu);
+        let mut r = ReplayBuffer::new(8, 3, 2);
         r.push(&transitions(5, 0.0));
         assert_eq!(r.len(), 5);
         let b = r.sample(32, &mut rand_pcg::Pcg64Mcg::new(3));
@@ -199,7 +234,7 @@ mod tests {
     /// rows were one tensor, and a round trip restores rows and counters.
     #[test]
     fn a_checkpoint_keeps_the_field_names_and_restores_rows_and_counters() {
-        let mut r = ReplayBuffer::new(4, 3, 2, Device::Cpu);
+        let mut r = ReplayBuffer::new(4, 3, 2);
         r.push(&transitions(6, 0.5));
         let named: HashMap<String, Tensor> = r.state().into_iter().collect();
         let mut keys: Vec<&str> = named.keys().map(String::as_str).collect();
@@ -216,14 +251,14 @@ mod tests {
             ]
         );
         assert_eq!(named["replay.state"].size(), [4, 3]);
-        let mut back = ReplayBuffer::new(4, 3, 2, Device::Cpu);
+        let mut back = ReplayBuffer::new(4, 3, 2);
         back.load_state(&named).unwrap();
         assert_eq!(back.len(), 4);
-        assert!(back.ring.column(0).equal(r.ring.column(0)));
+        assert_eq!(back.rows, r.rows);
         // The next push lands where the original's would.
         r.push(&transitions(1, 9.0));
         back.push(&transitions(1, 9.0));
-        assert!(back.ring.column(0).equal(r.ring.column(0)));
+        assert_eq!(back.rows, r.rows);
         // A field of the wrong width is named in the error.
         let mut bad = named;
         bad.insert(

@@ -1,15 +1,96 @@
-//! A ring of preallocated tensors: the storage under both of the agent's memories (DDPG's
-//! replay of transitions and the belief's stored sequence windows). Each column is one tensor
-//! whose ring dimension (0, or 1 for LSTM states `[layers, N, hidden]`) holds the entries; a
-//! ring index overwrites the oldest entry when full, and a batch is drawn uniformly with
-//! replacement by the caller's generator (a Rust one, not torch's: the acting thread and the
-//! ELBO's then never share a stream, docs/agent.md Sec. 3).
+//! The agent's two memories' rings: [`RingIndex`], the index under both (DDPG's replay of
+//! transitions, in Rust memory, and the belief's stored sequence windows), and [`TensorRing`],
+//! a ring of preallocated tensors for the windows. A ring overwrites the oldest entry when
+//! full, and a batch is drawn uniformly with replacement by the caller's generator (a Rust one,
+//! not torch's: the acting thread and the ELBO's then never share a stream, docs/agent.md
+//! Sec. 3).
 
 use std::collections::HashMap;
 
 use anyhow::{anyhow, Result};
 use rand::Rng;
 use tch::{Device, Tensor};
+
+/// Which slots of a ring of `capacity` entries hold entries, and which the next entry takes.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RingIndex {
+    capacity: usize,
+    len: usize,
+    next: usize,
+}
+
+impl RingIndex {
+    /// An empty ring of `capacity` (> 0) slots.
+    pub fn new(capacity: usize) -> RingIndex {
+        assert!(capacity > 0, "a ring of no entries");
+        RingIndex {
+            capacity,
+            len: 0,
+            next: 0,
+        }
+    }
+
+    /// Slots in all.
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
+    /// Entries stored.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether nothing is stored.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Forgets every entry.
+    pub fn clear(&mut self) {
+        self.len = 0;
+        self.next = 0;
+    }
+
+    /// Takes the slots of `k` new entries, in order, over the oldest when full.
+    pub fn advance(&mut self, k: usize) -> impl Iterator<Item = usize> {
+        let (start, capacity) = (self.next, self.capacity);
+        self.next = (self.next + k) % capacity;
+        self.len = (self.len + k).min(capacity);
+        (0..k).map(move |j| (start + j) % capacity)
+    }
+
+    /// `batch` stored slots drawn uniformly with replacement by `rng` (as i64: the draws the
+    /// rings made when they were indexed by tensors).
+    pub fn draw<'a, R: Rng>(
+        &self,
+        batch: usize,
+        rng: &'a mut R,
+    ) -> impl Iterator<Item = usize> + 'a {
+        assert!(self.len > 0, "sample from an empty memory");
+        let len = self.len as i64;
+        (0..batch).map(move |_| rng.random_range(0..len) as usize)
+    }
+
+    /// The counters for a checkpoint, `[len, next]`, named `prefix.counters`.
+    pub fn state(&self, prefix: &str) -> (String, Tensor) {
+        (
+            format!("{prefix}.counters"),
+            Tensor::from_slice(&[self.len as i64, self.next as i64]),
+        )
+    }
+
+    /// Restores [`RingIndex::state`] from `named`.
+    pub fn load_state(&mut self, prefix: &str, named: &HashMap<String, Tensor>) -> Result<()> {
+        let key = format!("{prefix}.counters");
+        let counters = named
+            .get(&key)
+            .ok_or_else(|| anyhow!("`{key}` is missing from the checkpoint"))?;
+        let (len, next) = (counters.f_int64_value(&[0])?, counters.f_int64_value(&[1])?);
+        self.len = len.clamp(0, self.capacity as i64) as usize;
+        self.next = next.rem_euclid(self.capacity as i64) as usize;
+        Ok(())
+    }
+}
 
 /// One column: its name in a checkpoint, its tensor and the dimension that indexes entries.
 #[derive(Debug)]
@@ -22,12 +103,10 @@ struct Column {
 /// The ring.
 #[derive(Debug)]
 pub struct TensorRing {
-    /// The checkpoint names' prefix (`replay`, `seq`).
+    /// The checkpoint names' prefix (`seq`).
     prefix: &'static str,
     columns: Vec<Column>,
-    capacity: i64,
-    len: i64,
-    next: i64,
+    index: RingIndex,
 }
 
 impl TensorRing {
@@ -35,39 +114,40 @@ impl TensorRing {
     /// tensor of size `capacity` along that dimension.
     pub fn new(
         prefix: &'static str,
-        capacity: i64,
+        capacity: usize,
         columns: Vec<(&'static str, Tensor, i64)>,
     ) -> TensorRing {
         let columns = columns
             .into_iter()
             .map(|(name, data, dim)| {
-                assert_eq!(data.size()[dim as usize], capacity, "column `{name}`");
+                assert_eq!(
+                    data.size()[dim as usize],
+                    capacity as i64,
+                    "column `{name}`"
+                );
                 Column { name, data, dim }
             })
             .collect();
         TensorRing {
             prefix,
             columns,
-            capacity,
-            len: 0,
-            next: 0,
+            index: RingIndex::new(capacity),
         }
     }
 
     /// Entries stored.
     pub fn len(&self) -> usize {
-        self.len as usize
+        self.index.len()
     }
 
     /// Whether nothing is stored.
     pub fn is_empty(&self) -> bool {
-        self.len == 0
+        self.index.is_empty()
     }
 
     /// Forgets every row (the tensors keep their size; new rows overwrite them).
     pub fn clear(&mut self) {
-        self.len = 0;
-        self.next = 0;
+        self.index.clear();
     }
 
     /// The tensor of column `i` (in the order given to [`TensorRing::new`]).
@@ -83,25 +163,22 @@ impl TensorRing {
     /// entries along its ring dimension), over the oldest when full.
     pub fn push(&mut self, values: &[&Tensor]) {
         assert_eq!(values.len(), self.columns.len(), "one value per column");
-        let k = values[0].size()[self.columns[0].dim as usize];
+        let k = values[0].size()[self.columns[0].dim as usize] as usize;
         if k == 0 {
             return;
         }
-        let idx: Vec<i64> = (0..k).map(|j| (self.next + j) % self.capacity).collect();
+        let idx: Vec<i64> = self.index.advance(k).map(|i| i as i64).collect();
         let idx = Tensor::from_slice(&idx).to_device(self.device());
         tch::no_grad(|| {
             for (column, value) in self.columns.iter_mut().zip(values) {
                 let _ = column.data.index_copy_(column.dim, &idx, value);
             }
         });
-        self.next = (self.next + k) % self.capacity;
-        self.len = (self.len + k).min(self.capacity);
     }
 
     /// `batch` entries drawn uniformly with replacement by `rng`: one tensor per column.
     pub fn sample(&self, batch: usize, rng: &mut impl Rng) -> Vec<Tensor> {
-        assert!(self.len > 0, "sample from an empty {} memory", self.prefix);
-        let idx: Vec<i64> = (0..batch).map(|_| rng.random_range(0..self.len)).collect();
+        let idx: Vec<i64> = self.index.draw(batch, rng).map(|i| i as i64).collect();
         let idx = Tensor::from_slice(&idx).to_device(self.device());
         self.columns
             .iter()
@@ -119,10 +196,7 @@ impl TensorRing {
                     c.data.shallow_clone(),
                 )
             })
-            .chain([(
-                format!("{}.counters", self.prefix),
-                Tensor::from_slice(&[self.len, self.next]),
-            )])
+            .chain([self.index.state(self.prefix)])
             .collect()
     }
 
@@ -131,13 +205,7 @@ impl TensorRing {
         for c in &mut self.columns {
             crate::optim::restore_into(named, &format!("{}.{}", self.prefix, c.name), &mut c.data)?;
         }
-        let key = format!("{}.counters", self.prefix);
-        let counters = named
-            .get(&key)
-            .ok_or_else(|| anyhow!("`{key}` is missing from the checkpoint"))?;
-        self.len = counters.f_int64_value(&[0])?.clamp(0, self.capacity);
-        self.next = counters.f_int64_value(&[1])?.rem_euclid(self.capacity);
-        Ok(())
+        self.index.load_state(self.prefix, named)
     }
 }
 
@@ -146,21 +214,14 @@ mod tests {
     use super::*;
     use tch::Kind;
 
-    fn ring(capacity: i64) -> TensorRing {
+    fn ring(capacity: usize) -> TensorRing {
+        let c = capacity as i64;
         TensorRing::new(
             "t",
             capacity,
             vec![
-                (
-                    "a",
-                    Tensor::zeros([capacity, 2], (Kind::Float, Device::Cpu)),
-                    0,
-                ),
-                (
-                    "h",
-                    Tensor::zeros([3, capacity, 4], (Kind::Float, Device::Cpu)),
-                    1,
-                ),
+                ("a", Tensor::zeros([c, 2], (Kind::Float, Device::Cpu)), 0),
+                ("h", Tensor::zeros([3, c, 4], (Kind::Float, Device::Cpu)), 1),
             ],
         )
     }

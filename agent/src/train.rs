@@ -271,9 +271,8 @@ impl Learner {
         let cfg = &agent.cfg;
         let replay = ReplayBuffer::new(
             cfg.replay_capacity,
-            cfg.ddpg_state_dim(),
-            ACTION_DIM,
-            Device::Cpu,
+            cfg.ddpg_state_dim() as usize,
+            ACTION_DIM as usize,
         );
         let memory = cfg.belief.then(|| {
             SequenceMemory::new(
@@ -434,9 +433,10 @@ impl Learner {
                 }
             }
             if !imagine {
+                let mut rows = Vec::new();
                 for _ in 0..ddpg_n {
-                    let b = replay.sample(batch_size, &mut rngs.ddpg);
-                    ddpg_losses.push(ddpg.update(&b));
+                    replay.sample_rows(batch_size, &mut rngs.ddpg, &mut rows);
+                    ddpg_losses.push(ddpg.update_rows(&rows));
                 }
             }
             meanwhile()

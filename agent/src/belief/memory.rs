@@ -57,7 +57,7 @@ impl SequenceMemory {
             window: w,
             ring: TensorRing::new(
                 "seq",
-                c,
+                c as usize,
                 vec![
                     ("obs", z(&[c, w, OBS_DIM]), 0),
                     ("flag", z(&[c, w, 1]), 0),
