@@ -449,7 +449,7 @@ impl Episode {
             &self.entities[observer].kinematics.position,
             &target.kinematics.position,
             &target.signature,
-            &target.kinematics.direction(),
+            || target.kinematics.direction(),
             radar.rho_max,
         );
         let pdps = PdpsParams::from(&self.params);

@@ -35,14 +35,14 @@ pub fn detects(observer: &Vec3, target: &Vec3, rho_max: f64, rcs: f64) -> bool {
     distance < detection_range(rho_max, rcs) && !segment_hits_earth(observer, target)
 }
 
-/// Eq. 9–10 for a target with `signature` moving along `heading`: the RCS is computed only
-/// when the target is within ρ_max at all (ξ ≤ 1 never sees further), which spares the angle
-/// on most steps of a search.
+/// Eq. 9–10 for a target with `signature` moving along `heading()`: the RCS (and the heading
+/// under it) is computed only when the target is within ρ_max at all (ξ ≤ 1 never sees
+/// further), which spares the angle and the heading's norm on most steps of a search.
 pub fn sees(
     observer: &Vec3,
     target: &Vec3,
     signature: &Signature,
-    heading: &Vec3,
+    heading: impl FnOnce() -> Vec3,
     rho_max: f64,
 ) -> bool {
     let los = observer - target;
@@ -53,7 +53,7 @@ pub fn sees(
         observer,
         target,
         rho_max,
-        radar_cross_section(signature, heading, &los),
+        radar_cross_section(signature, &heading(), &los),
     )
 }
 
@@ -107,10 +107,10 @@ mod tests {
         let ahead = at(0.8, 0.0, 4.0);
         let behind = at(-2.9, 0.0, 4.0);
         assert!((detection_range(3.0, 0.004) - 0.754_460).abs() < 1e-6);
-        assert!(!sees(&ahead, &ucav, &STEALTH, &heading, 3.0));
-        assert!(sees(&behind, &ucav, &STEALTH, &heading, 3.0));
+        assert!(!sees(&ahead, &ucav, &STEALTH, || heading, 3.0));
+        assert!(sees(&behind, &ucav, &STEALTH, || heading, 3.0));
         let close_ahead = at(0.7, 0.0, 4.0);
-        assert!(sees(&close_ahead, &ucav, &STEALTH, &heading, 3.0));
+        assert!(sees(&close_ahead, &ucav, &STEALTH, || heading, 3.0));
     }
 
     #[test]
