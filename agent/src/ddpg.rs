@@ -10,13 +10,13 @@ use std::cell::Cell;
 use std::collections::HashMap;
 use std::path::Path;
 use tch::nn;
-use tch::{Device, Kind, Tensor};
+use tch::{Device, Tensor};
 
 use crate::config::{AgentConfig, ACTION_DIM};
 use crate::dense::{Base, Layout, Mat};
 use crate::mlp::Mlp2;
 use crate::optim::{named_parameters, Adam, Optimizer};
-use crate::replay::Transitions;
+use crate::replay::{rows_of, Transitions};
 
 /// Losses of one DDPG update.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -66,8 +66,6 @@ impl Stored {
 /// The per-update working memory, kept between updates to spare the allocations.
 #[derive(Debug, Default)]
 struct Scratch {
-    /// The batch's rows, S | A | R | S' | done.
-    rows: Vec<f32>,
     /// The critic's first layer from the batch's states (both steps share it).
     lead: Vec<f32>,
     /// An actor's first layer (pre-activation, then hidden).
@@ -240,17 +238,10 @@ impl Ddpg {
         Tensor::from_slice(&q).view([n as i64, 1])
     }
 
-    /// [`Ddpg::update_rows`] on a batch given as tensors.
+    /// [`Ddpg::update_rows`] on a batch given as tensors (the imagined batches).
     pub fn update(&mut self, b: &Transitions) -> DdpgLosses {
-        let rows = b.rows();
-        let n = rows.numel();
-        let mut buf = std::mem::take(&mut self.scratch.rows);
-        rows.to_kind(tch::Kind::Float)
-            .contiguous()
-            .copy_data(sized(&mut buf, n), n);
-        let losses = self.update_rows(&buf);
-        self.scratch.rows = buf;
-        losses
+        let width = 2 * self.actor_layout.input + ACTION_DIM as usize + 2;
+        self.update_rows(&rows_of(&b.rows(), width).0)
     }
 
     /// One update of actor (Eq. 13), critic (Eq. 14) and targets (Eq. 12) on a batch of
@@ -448,20 +439,6 @@ impl<'a> Batch<'a> {
     }
 }
 
-/// The rows of a float tensor `[n, width]`, copied out, and n.
-fn rows_of(t: &Tensor, width: usize) -> (Vec<f32>, usize) {
-    let size = t.size();
-    assert!(
-        size.len() == 2 && size[1] as usize == width && t.kind() == Kind::Float,
-        "a float batch of width {width}, not {size:?} of {:?}",
-        t.kind()
-    );
-    let n = size[0] as usize;
-    let mut v = vec![0.0; n * width];
-    t.copy_data(&mut v, n * width);
-    (v, n)
-}
-
 /// μ(x) = tanh(2FC(x)) into `y`, for the actor of layout `l` and parameters `p`; `z` keeps
 /// the hidden layer.
 fn actor_forward(l: &Layout, p: &[f32], x: Mat<'_>, z: &mut Vec<f32>, y: &mut Vec<f32>) {
@@ -519,6 +496,7 @@ fn buffer_like(target: &nn::VarStore, source: &Adam) -> Result<Tensor> {
 mod tests {
     use super::*;
     use tch::nn::Module;
+    use tch::Kind;
 
     const NETS: [Net; 4] = [Net::Actor, Net::Critic, Net::ActorTarget, Net::CriticTarget];
 

@@ -266,16 +266,7 @@ impl Layout {
             Base::Rows(rows) => z.copy_from_slice(&rows[..b * h]),
             Base::Held => {}
         }
-        if k > 5 {
-            gemm(x, self.w1(p).columns(start, k).t(), 1.0, z);
-            return;
-        }
-        let cols = self.w1_columns(p, start, k);
-        for (r, row) in z.chunks_exact_mut(h).enumerate() {
-            for (j, c) in cols.chunks_exact(h).enumerate() {
-                axpy(x.at(r, j), c, row);
-            }
-        }
+        gemm(x, self.w1(p).columns(start, k).t(), 1.0, z);
     }
 
     /// [`Layout::pre_activation`] of two columns (the actions), with the base, in one pass.

@@ -40,6 +40,21 @@ impl Transitions {
     }
 }
 
+/// The rows of a tensor `[n, width]` as `f32`s, copied out, and n.
+pub(crate) fn rows_of(t: &Tensor, width: usize) -> (Vec<f32>, usize) {
+    let size = t.size();
+    assert!(
+        size.len() == 2 && size[1] as usize == width,
+        "a batch of width {width}, not {size:?}"
+    );
+    let n = size[0] as usize;
+    let mut v = vec![0.0; n * width];
+    t.to_kind(Kind::Float)
+        .contiguous()
+        .copy_data(&mut v, n * width);
+    (v, n)
+}
+
 /// The fields of a stored transition, in the order of a row, with their checkpoint names.
 const FIELDS: [&str; 5] = ["state", "action", "reward", "next_state", "terminated"];
 
@@ -89,15 +104,7 @@ impl ReplayBuffer {
 
     /// Appends a batch of `k` transitions, overwriting the oldest when full.
     pub fn push(&mut self, t: &Transitions) {
-        let rows = t.rows().to_kind(Kind::Float).contiguous();
-        let k = rows.size()[0] as usize;
-        assert_eq!(
-            rows.size()[1] as usize,
-            self.width,
-            "a transition of the replay's widths"
-        );
-        let mut new = vec![0.0; k * self.width];
-        rows.copy_data(&mut new, k * self.width);
+        let (new, k) = rows_of(&t.rows(), self.width);
         for (row, slot) in new.chunks_exact(self.width).zip(self.index.advance(k)) {
             let at = slot * self.width;
             self.rows[at..at + self.width].copy_from_slice(row);
