@@ -15,6 +15,7 @@ use crate::env::{EpisodeSpec, DEFAULT_SERVER};
 use crate::eval::{evaluate, EvalPolicy, EvalSettings};
 use crate::report::{report, ReportSettings};
 use crate::selection::Validation;
+use crate::time_scale::TimeScales;
 use crate::train::{train, TrainSettings};
 
 /// The paper's DDPG with a variational belief model, trained and evaluated through
@@ -80,6 +81,18 @@ struct TrainArgs {
     /// step). Default: the preset's.
     #[arg(long, value_name = "SECONDS")]
     action_repeat: Option<f64>,
+    /// Intrinsic reward for sweeping the whole spawn volume (≥ 0; needs the coverage map of
+    /// the tuned preset). Default: the preset's.
+    #[arg(long)]
+    coverage_bonus: Option<f64>,
+    /// Seconds of flight over which DDPG's learning rates halve (tuned preset; 0 = constant
+    /// rates). Default: the preset's.
+    #[arg(long, value_name = "SECONDS")]
+    lr_half_life: Option<f64>,
+    /// How the coverage bonus values a step's newly swept share: swept or conditional.
+    /// Default: the preset's.
+    #[arg(long)]
+    search_reward: Option<String>,
     /// Run directory (metrics, checkpoints).
     #[arg(long)]
     run_dir: PathBuf,
@@ -195,6 +208,29 @@ fn minutes(flag: &str, m: f64) -> Result<Duration> {
 
 /// `cfg` with each action held for `seconds` of flight (0 = none), its step counts converted
 /// anew at env step `tau`.
+/// `cfg` with DDPG's learning rates halving every `seconds` of flight (0 = constant), its
+/// step fields converted anew at `tau`; only a preset with time scales in seconds has one.
+fn with_lr_half_life(cfg: AgentConfig, seconds: f64, tau: f64) -> Result<AgentConfig> {
+    if !(seconds.is_finite() && seconds >= 0.0) {
+        bail!("--lr-half-life {seconds}: must be a finite number of seconds ≥ 0");
+    }
+    let Some(ts) = cfg.time_scales else {
+        bail!(
+            "--lr-half-life: the {} preset has no time scales in seconds; use --preset tuned",
+            cfg.preset
+        );
+    };
+    let ts = TimeScales {
+        lr_half_life_s: (seconds > 0.0).then_some(seconds),
+        ..ts
+    };
+    Ok(AgentConfig {
+        time_scales: Some(ts),
+        ..cfg
+    }
+    .at_tau(tau))
+}
+
 fn with_action_repeat(cfg: AgentConfig, seconds: f64, tau: f64) -> Result<AgentConfig> {
     if !(seconds.is_finite() && seconds >= 0.0) {
         bail!("--action-repeat {seconds}: must be a finite number of seconds ≥ 0");
@@ -214,6 +250,9 @@ fn train_settings(a: TrainArgs) -> Result<TrainSettings> {
     let mut cfg = AgentConfig::preset_at(preset, spec.level.tau())
         .map_err(anyhow::Error::msg)
         .context("--level")?;
+    if let Some(seconds) = a.lr_half_life {
+        cfg = with_lr_half_life(cfg, seconds, spec.level.tau())?;
+    }
     cfg.belief = match a.belief.as_str() {
         "on" => true,
         "off" => false,
@@ -234,6 +273,15 @@ fn train_settings(a: TrainArgs) -> Result<TrainSettings> {
     }
     if let Some(seconds) = a.action_repeat {
         cfg = with_action_repeat(cfg, seconds, spec.level.tau())?;
+    }
+    if let Some(b) = a.coverage_bonus {
+        cfg.coverage_bonus = b;
+    }
+    if let Some(r) = &a.search_reward {
+        cfg.search_reward = r
+            .parse()
+            .map_err(anyhow::Error::msg)
+            .context("--search-reward")?;
     }
     cfg.validate()
         .map_err(anyhow::Error::msg)
@@ -385,6 +433,25 @@ pub fn main() -> ExitCode {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_lr_half_life_flag_converts_seconds_and_refuses_what_it_cannot() {
+        let tau = Level::D3.tau();
+        let tuned = AgentConfig::preset_at(Preset::Tuned, tau).unwrap();
+        let c = with_lr_half_life(tuned.clone(), 1.0e6, tau).unwrap();
+        // 1 M s of flight in decisions of 1 s (the 1 s hold at D3).
+        assert_eq!(c.lr_half_life_steps, Some(1_000_000));
+        assert_eq!(
+            with_lr_half_life(c, 0.0, tau).unwrap().lr_half_life_steps,
+            None
+        );
+        for bad in [-1.0, f64::NAN] {
+            let e = with_lr_half_life(tuned.clone(), bad, tau).unwrap_err();
+            assert!(e.to_string().contains("--lr-half-life"), "{e}");
+        }
+        let e = with_lr_half_life(AgentConfig::paper(), 1.0, tau).unwrap_err();
+        assert!(e.to_string().contains("--preset tuned"), "{e}");
+    }
 
     #[test]
     fn the_action_repeat_flag_converts_seconds_and_refuses_what_it_cannot() {

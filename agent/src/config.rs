@@ -5,9 +5,16 @@
 use serde::{Deserialize, Serialize};
 use std::fmt;
 
+use crate::coverage::SearchReward;
 use crate::time_scale::{validate_tau, TimeScales};
 use explorer_model::Level;
 use std::str::FromStr;
+
+/// The factor on DDPG's learning rates after `steps` transitions: 0.5^(steps / half_life),
+/// or 1 without a half-life.
+pub fn lr_scale(steps: u64, half_life: Option<usize>) -> f64 {
+    half_life.map_or(1.0, |h| 0.5f64.powf(steps as f64 / h as f64))
+}
 
 /// The named presets.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -158,6 +165,10 @@ pub struct AgentConfig {
     /// replay in proportion to the share each step newly covers (0 = none). Needs a map.
     #[serde(default)]
     pub coverage_bonus: f64,
+    /// How the bonus values a step's newly swept share: `swept` (as it is) or `conditional`
+    /// (the chance that it finds a station not found yet; docs/agent.md Sec. 4).
+    #[serde(default)]
+    pub search_reward: SearchReward,
 
     // --- DDPG (Sec. IV-A, Eq. 12–14, Table 2) ---
     /// What the actor and critic see (ignored with `belief = false`: then the raw 9-vector).
@@ -170,6 +181,10 @@ pub struct AgentConfig {
     pub actor_lr: f64,
     /// Adam learning rate of the critic (Table 2: 3e-5).
     pub critic_lr: f64,
+    /// Env steps (decisions) over which both learning rates halve: at step t they are the
+    /// rates above times 0.5^(t / this) ([`lr_scale`]). None = constant (the paper).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lr_half_life_steps: Option<usize>,
     /// Adam β₁. Default 0.9.
     pub adam_beta1: f64,
     /// Adam β₂. Default 0.999.
@@ -249,10 +264,12 @@ impl AgentConfig {
             belief_freeze_steps: None,
             coverage_cells: 0,
             coverage_bonus: 0.0,
+            search_reward: SearchReward::Swept,
             ddpg_input: DdpgInput::Belief,
             actor_hidden: 300,
             critic_hidden: 300,
             actor_lr: 3e-5,
+            lr_half_life_steps: None,
             critic_lr: 3e-5,
             adam_beta1: 0.9,
             adam_beta2: 0.999,
@@ -279,7 +296,8 @@ impl AgentConfig {
     /// are raised to the usual DDPG values and AdaDelta's own lr = 1; the LSTM is narrower
     /// (64 units) so an ELBO update costs milliseconds; the actor sees the observation beside
     /// the belief; the transition is residual; rewards are scaled by 0.1 so the +100 of a
-    /// collision does not swamp the critic; updates happen at a replay ratio of 0.5.
+    /// collision does not swamp the critic; updates happen at a replay ratio of 0.5; the
+    /// coverage bonus values a sweep by the chance that it finds the station (`conditional`).
     ///
     /// Its time scales are in seconds of flight ([`AgentConfig::tuned_time_scales`]); this
     /// returns them at D0's τ = 1 s. Use [`AgentConfig::preset_at`] for a level.
@@ -297,6 +315,7 @@ impl AgentConfig {
             actor_hidden: 256,
             critic_hidden: 256,
             actor_lr: 1e-4,
+            lr_half_life_steps: None,
             critic_lr: 1e-3,
             replay_capacity: 200_000,
             updates_per_step: 0.5,
@@ -305,6 +324,7 @@ impl AgentConfig {
             noise_end: 0.05,
             coverage_cells: 24,
             coverage_bonus: 20.0,
+            search_reward: SearchReward::Conditional,
             ..AgentConfig::paper()
         }
         .at_tau(Level::D0.tau())
@@ -312,9 +332,10 @@ impl AgentConfig {
 
     /// The `tuned` preset's time scales: a discount of 0.95 per second of flight (horizon
     /// ≈ 19.5 s), a 16 s BPTT window, one ELBO update per 32 s of flight, 2000 s before the
-    /// first ELBO and DDPG updates, the noise decaying over 150 000 s, and each action held
-    /// for 1 s (a decision every 1, 2, 5 and 10 env steps at D0–D3). At D0 (τ = 1 s) these
-    /// are the step values the preset had before it was given in seconds.
+    /// first ELBO and DDPG updates, the noise decaying over 150 000 s, each action held for
+    /// 1 s (a decision every 1, 2, 5 and 10 env steps at D0–D3), and DDPG's learning rates
+    /// halving every 1 000 000 s. At D0 (τ = 1 s) these are the step values the preset had
+    /// before it was given in seconds (the half-life came later).
     pub fn tuned_time_scales() -> TimeScales {
         TimeScales {
             discount_per_s: 0.95,
@@ -326,6 +347,7 @@ impl AgentConfig {
             belief_freeze_s: Some(100_000.0),
             dense_reward_per_s: true,
             action_repeat_s: Some(1.0),
+            lr_half_life_s: Some(1.0e6),
         }
     }
 
@@ -358,6 +380,7 @@ impl AgentConfig {
             self.belief_freeze_steps = s.belief_freeze_steps;
             self.dense_reward_scale = s.dense_reward_scale;
             self.action_repeat = s.action_repeat;
+            self.lr_half_life_steps = s.lr_half_life_steps;
         }
         self
     }
@@ -494,6 +517,12 @@ impl AgentConfig {
                 self.coverage_bonus
             ));
         }
+        if self.search_reward != SearchReward::Swept && self.coverage_cells == 0 {
+            return Err(format!(
+                "search_reward = {}: needs a coverage map (coverage_cells ≥ 1)",
+                self.search_reward
+            ));
+        }
         if self.coverage_cells > 256 {
             return Err(format!(
                 "coverage_cells = {}: must be at most 256",
@@ -546,6 +575,15 @@ pub const ACTION_DIM: i64 = 2;
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn learning_rates_halve_every_half_life() {
+        assert_eq!(lr_scale(123, None), 1.0);
+        assert_eq!(lr_scale(0, Some(1000)), 1.0);
+        assert_eq!(lr_scale(1000, Some(1000)), 0.5);
+        assert_eq!(lr_scale(3000, Some(1000)), 0.125);
+        assert!((lr_scale(500, Some(1000)) - 0.5f64.sqrt()).abs() < 1e-15);
+    }
+
     use super::*;
 
     #[test]
@@ -578,6 +616,12 @@ mod tests {
         assert!(e.contains("no coverage map"), "{e}");
         c.coverage_cells = 0;
         c.coverage_bonus = 0.0;
+        let e = c.validate().unwrap_err();
+        assert!(
+            e.contains("search_reward = conditional: needs a coverage map"),
+            "{e}"
+        );
+        c.search_reward = SearchReward::Swept;
         c.validate().unwrap();
         c.belief = false;
         assert!(c.validate().is_err());

@@ -10,6 +10,7 @@
 //! would have been inside radar range (the nose-on RCS and the Earth's hiding aside).
 
 use explorer_model::Params;
+use serde::{Deserialize, Serialize};
 
 /// Compass sectors of the features (45° each, the first centred on +x, counter-clockwise).
 pub const SECTORS: usize = 8;
@@ -42,6 +43,57 @@ impl Default for Geometry {
             h_max: p.spawn_h_max,
             rho_max: p.rho_max,
         }
+    }
+}
+
+/// Below this uncovered share, [`SearchReward::Conditional`] divides by it instead: the
+/// map is an approximation, and a step's reward stays at most 1 / this of its swept share.
+pub const MIN_UNCOVERED: f64 = 0.05;
+
+/// How the intrinsic reward values a step's newly swept share ΔC (docs/agent.md Sec. 4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SearchReward {
+    /// ΔC itself, on every step: the whole episode's rewards sum to the covered share.
+    #[default]
+    Swept,
+    /// ΔC / (1 − C_{t−1}) until the station is first tracked, then 0: under a uniform prior
+    /// over the spawn volume, the chance that this step's sweep finds a station that the
+    /// episode has not found yet. The last uncovered cells are worth as much as the first.
+    Conditional,
+}
+
+impl SearchReward {
+    /// The value of a step that swept `gain` with `covered_before` already covered, where
+    /// `found` says whether the station had been tracked before this step.
+    pub fn value(self, gain: f64, covered_before: f64, found: bool) -> f64 {
+        match self {
+            SearchReward::Swept => gain,
+            SearchReward::Conditional if found => 0.0,
+            SearchReward::Conditional => gain / (1.0 - covered_before).max(MIN_UNCOVERED),
+        }
+    }
+}
+
+impl std::str::FromStr for SearchReward {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "swept" => Ok(SearchReward::Swept),
+            "conditional" => Ok(SearchReward::Conditional),
+            other => Err(format!(
+                "unknown search reward `{other}`: allowed swept or conditional"
+            )),
+        }
+    }
+}
+
+impl std::fmt::Display for SearchReward {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            SearchReward::Swept => "swept",
+            SearchReward::Conditional => "conditional",
+        })
     }
 }
 
@@ -258,6 +310,23 @@ mod tests {
             assert!(e[2 * s] > 0.9, "{e:?}");
         }
         assert_eq!(e[FEATURES - 1], 0.0);
+    }
+
+    #[test]
+    fn the_search_reward_by_hand() {
+        // 1 % swept with 60 % already covered: 0.01 as it is, 0.01 / 0.4 = 0.025 conditional.
+        assert_eq!(SearchReward::Swept.value(0.01, 0.6, true), 0.01);
+        let c = SearchReward::Conditional;
+        assert!((c.value(0.01, 0.6, false) - 0.025).abs() < 1e-15);
+        // Nothing once the station has been tracked.
+        assert_eq!(c.value(0.01, 0.6, true), 0.0);
+        // With 99 % covered the divisor stops at MIN_UNCOVERED: 0.005 / 0.05 = 0.1.
+        assert!((c.value(0.005, 0.99, false) - 0.1).abs() < 1e-15);
+        assert_eq!("conditional".parse::<SearchReward>(), Ok(c));
+        assert!("coverage"
+            .parse::<SearchReward>()
+            .unwrap_err()
+            .contains("swept or conditional"));
     }
 
     #[test]

@@ -109,6 +109,8 @@ pub struct Ddpg {
     gamma: f64,
     soft_update: f64,
     reward_scale: f64,
+    /// The config's learning rates (actor, critic), before any [`Ddpg::scale_learning_rates`].
+    base_lr: (f64, f64),
 }
 
 impl Ddpg {
@@ -182,7 +184,15 @@ impl Ddpg {
             gamma: cfg.gamma,
             soft_update: cfg.soft_update,
             reward_scale: cfg.reward_scale,
+            base_lr: (cfg.actor_lr, cfg.critic_lr),
         })
+    }
+
+    /// Sets both optimizers' learning rates to the config's times `k` (docs/agent.md Sec. 3,
+    /// the half-life).
+    pub fn scale_learning_rates(&mut self, k: f64) {
+        self.actor_opt.set_lr(self.base_lr.0 * k);
+        self.critic_opt.set_lr(self.base_lr.1 * k);
     }
 
     fn stored(&self, net: Net) -> &Stored {
@@ -524,6 +534,46 @@ mod tests {
         assert_eq!(target, [3.0, 6.0]);
     }
 
+    /// `b` random states (each its own successor), random actions, reward 1, none terminal,
+    /// from torch's generator; the states beside the batch.
+    fn random_batch(cfg: &AgentConfig, b: i64) -> (Tensor, Transitions) {
+        let state = Tensor::rand([b, cfg.ddpg_state_dim()], cpu());
+        let batch = Transitions {
+            state: state.shallow_clone(),
+            action: Tensor::rand([b, 2], cpu()) * 2.0 - 1.0,
+            reward: Tensor::ones([b, 1], cpu()),
+            next_state: state.shallow_clone(),
+            terminated: Tensor::zeros([b, 1], cpu()),
+        };
+        (state, batch)
+    }
+
+    /// Scaled learning rates scale Adam's steps: none at 0, half as long at 0.5.
+    #[test]
+    fn scaled_learning_rates_scale_the_steps() {
+        let moved = |k: f64| {
+            let (cfg, mut ddpg) = tuned_without_belief(9);
+            ddpg.scale_learning_rates(k);
+            tch::manual_seed(10);
+            let (_, batch) = random_batch(&cfg, 16);
+            let before = [ddpg.nets[0].params.clone(), ddpg.nets[1].params.clone()];
+            ddpg.update(&batch);
+            let after = [&ddpg.nets[0].params, &ddpg.nets[1].params];
+            before
+                .iter()
+                .zip(after)
+                .flat_map(|(b, a)| b.iter().zip(a).map(|(b, a)| a - b).collect::<Vec<f32>>())
+                .collect::<Vec<f32>>()
+        };
+        assert!(moved(0.0).iter().all(|&d| d == 0.0), "lr 0 moves nothing");
+        let (full, half) = (moved(1.0), moved(0.5));
+        let largest = full.iter().fold(0.0f32, |m, d| m.max(d.abs()));
+        assert!(largest > 1e-5, "{largest}");
+        for (f, h) in full.iter().zip(&half) {
+            assert!((h - 0.5 * f).abs() <= 1e-3 * largest, "{h} against {f} / 2");
+        }
+    }
+
     /// A torch copy of `net` (a 2FC net under `prefix`), for autograd to differentiate.
     fn torch_net(d: &Ddpg, net: Net, prefix: &str, l: &Layout) -> (nn::VarStore, Mlp2) {
         let mut vs = nn::VarStore::new(Device::Cpu);
@@ -558,15 +608,7 @@ mod tests {
             ddpg.nets[2].params, ddpg.nets[0].params,
             "targets start as copies"
         );
-        let b = 32;
-        let state = Tensor::rand([b, cfg.ddpg_state_dim()], cpu());
-        let batch = Transitions {
-            state: state.shallow_clone(),
-            action: Tensor::rand([b, 2], cpu()) * 2.0 - 1.0,
-            reward: Tensor::ones([b, 1], cpu()),
-            next_state: state.shallow_clone(),
-            terminated: Tensor::zeros([b, 1], cpu()),
-        };
+        let (state, batch) = random_batch(&cfg, 32);
         let mu = ddpg.act(&state);
         let target_before = ddpg.nets[2].params.clone();
         ddpg.update(&batch);

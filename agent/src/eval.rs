@@ -17,6 +17,7 @@ use crate::agent::Agent;
 use crate::belief::{BeliefFilter, Percept};
 use crate::checkpoint::{resolve_checkpoint, write_text_atomic};
 use crate::config::AgentConfig;
+use crate::coverage::SearchReward;
 use crate::env::{connect, eval_seed, BatchEnv, EpisodeSpec, Sensed};
 use crate::interval::Intervals;
 use crate::metrics::{EpisodeRecord, EpisodeTracker, JsonlWriter};
@@ -301,9 +302,15 @@ pub fn agent_description(c: &AgentConfig) -> String {
     }
     if c.coverage_cells > 0 {
         d += ", coverage map";
+        if c.search_reward != SearchReward::Swept {
+            d += &format!(" ({} search reward)", c.search_reward);
+        }
     }
     if c.action_repeat > 1 {
         d += &format!(", each action held {} steps", c.action_repeat);
+    }
+    if let Some(h) = c.lr_half_life_steps {
+        d += &format!(", learning rates halved every {h} transitions");
     }
     d
 }
@@ -425,12 +432,23 @@ mod tests {
         let d0 = AgentConfig::preset_at(Preset::Tuned, 1.0).unwrap();
         assert_eq!(
             agent_description(&d0),
-            "tuned preset, belief on (oar), coverage map"
+            "tuned preset, belief on (oar), coverage map (conditional search reward), \
+             learning rates halved every 1000000 transitions"
         );
         let d3 = AgentConfig::preset_at(Preset::Tuned, 0.1).unwrap();
         assert_eq!(
             agent_description(&d3),
-            "tuned preset, belief on (oar), coverage map, each action held 10 steps"
+            "tuned preset, belief on (oar), coverage map (conditional search reward), each \
+             action held 10 steps, learning rates halved every 1000000 transitions"
+        );
+        let swept = AgentConfig {
+            search_reward: SearchReward::Swept,
+            lr_half_life_steps: None,
+            ..d0
+        };
+        assert_eq!(
+            agent_description(&swept),
+            "tuned preset, belief on (oar), coverage map"
         );
         let off = AgentConfig {
             belief: false,

@@ -48,6 +48,10 @@ pub struct TimeScales {
     /// decision every env step.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub action_repeat_s: Option<f64>,
+    /// Flight over which DDPG's learning rates halve, s (→ `lr_half_life_steps`): the rates
+    /// at t seconds of flight are the preset's times 0.5^(t / this); none = constant rates.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lr_half_life_s: Option<f64>,
 }
 
 /// The step values of [`TimeScales`] at one τ.
@@ -72,6 +76,8 @@ pub struct StepScales {
     pub dense_reward_scale: f64,
     /// `action_repeat`, env steps per decision.
     pub action_repeat: usize,
+    /// `lr_half_life_steps`, steps.
+    pub lr_half_life_steps: Option<usize>,
 }
 
 /// The per-step discount for a discount per second of flight: γ₁ₛ^τ.
@@ -100,6 +106,7 @@ impl TimeScales {
             belief_freeze_steps: self.belief_freeze_s.map(|s| steps_for(s, decision)),
             dense_reward_scale: if self.dense_reward_per_s { tau } else { 1.0 },
             action_repeat: repeat,
+            lr_half_life_steps: self.lr_half_life_s.map(|s| steps_for(s, decision).max(1)),
         }
     }
 
@@ -132,6 +139,11 @@ impl TimeScales {
             ("noise_decay_s", self.noise_decay_s, 0.0),
             ("belief_freeze_s", self.belief_freeze_s.unwrap_or(0.0), 0.0),
             ("action_repeat_s", self.action_repeat_s.unwrap_or(0.0), 0.0),
+            (
+                "lr_half_life_s",
+                self.lr_half_life_s.unwrap_or(1.0),
+                f64::MIN_POSITIVE,
+            ),
         ] {
             if !(v.is_finite() && v >= min) {
                 return Err(format!(
@@ -294,6 +306,29 @@ mod tests {
             .for_tau(tau)
         };
         assert_eq!(hold(0.45, 0.2).action_repeat, 2);
+        // A half-life of 1 M s of flight: 1 M decisions at D0, 1 M decisions of 1 s at D3
+        // with the 1 s hold, 10 M env steps at D3 without it.
+        let half = |hold: Option<f64>, tau: f64| {
+            TimeScales {
+                lr_half_life_s: Some(1.0e6),
+                action_repeat_s: hold,
+                ..AgentConfig::tuned_time_scales()
+            }
+            .for_tau(tau)
+            .lr_half_life_steps
+        };
+        assert_eq!(half(Some(1.0), 1.0), Some(1_000_000));
+        assert_eq!(half(Some(1.0), 0.1), Some(1_000_000));
+        assert_eq!(half(None, 0.1), Some(10_000_000));
+        for bad in [0.0, -1.0, f64::INFINITY] {
+            let e = TimeScales {
+                lr_half_life_s: Some(bad),
+                ..AgentConfig::tuned_time_scales()
+            }
+            .validate()
+            .unwrap_err();
+            assert!(e.contains("lr_half_life_s"), "{e}");
+        }
         assert_eq!(hold(0.04, 0.1).action_repeat, 1);
         let st = hold(0.45, 0.2);
         assert_eq!(st.bptt_window, 40);
@@ -335,6 +370,7 @@ mod tests {
             belief_freeze_s: None,
             dense_reward_per_s: true,
             action_repeat_s: None,
+            lr_half_life_s: None,
         };
         let st = s.for_tau(1.0);
         assert_eq!(st.dense_reward_scale, 1.0);

@@ -16,7 +16,7 @@ use tch::{Device, Tensor};
 use crate::agent::Agent;
 use crate::belief::{BeliefFilter, BeliefModel, Percept, SequenceMemory, SequenceRecorder};
 use crate::checkpoint::{commit_checkpoint, resolve_checkpoint, write_atomic, write_text_atomic};
-use crate::config::{AgentConfig, ACTION_DIM};
+use crate::config::{lr_scale, AgentConfig, ACTION_DIM};
 use crate::ddpg::Ddpg;
 use crate::env::{connect, train_seed, BatchEnv, EpisodeSpec, Sensed};
 use crate::metrics::{read_jsonl, truncate_jsonl, EpisodeRecord, EpisodeTracker, JsonlWriter};
@@ -331,6 +331,7 @@ impl Learner {
         tch::manual_seed(seed as i64);
         let mut l = Learner::new(agent, seed)?;
         l.progress = progress;
+        l.schedule_learning_rates();
         if l.progress.belief_frozen {
             l.memory = None;
         }
@@ -346,12 +347,22 @@ impl Learner {
         Ok(l)
     }
 
+    /// DDPG's learning rates for the transitions counted so far (the config's half-life).
+    fn schedule_learning_rates(&mut self) {
+        let half_life = self.agent.cfg.lr_half_life_steps;
+        if half_life.is_some() {
+            let k = lr_scale(self.progress.env_steps, half_life);
+            self.agent.ddpg.scale_learning_rates(k);
+        }
+    }
+
     /// Counts `n` more transitions. When that reaches `belief_freeze_steps`, the belief model
     /// stops learning (its sequence memory is dropped) and the replay memory is emptied: what
     /// it held was encoded by earlier recognition nets, and what comes next is encoded by the
     /// final one (docs/agent.md Sec. 5).
     fn count_steps(&mut self, n: usize) {
         self.progress.env_steps += n as u64;
+        self.schedule_learning_rates();
         let due = self
             .agent
             .cfg

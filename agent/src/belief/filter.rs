@@ -8,7 +8,7 @@ use tch::{Kind, Tensor};
 use super::memory::SequenceRecorder;
 use super::BeliefModel;
 use crate::config::{AgentConfig, DdpgInput, OBS_DIM};
-use crate::coverage::{position_of, CoverageMap, Geometry, FEATURES};
+use crate::coverage::{position_of, CoverageMap, Geometry, SearchReward, FEATURES};
 
 /// What the agent perceives at one step of one episode (never the privileged truth).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -35,7 +35,11 @@ pub struct BeliefFilter {
     input: Option<DdpgInput>,
     /// Each slot's search memory, where the config has a coverage map.
     coverage: Option<Vec<CoverageMap>>,
-    /// The share of the spawn volume each slot's latest observation newly covered.
+    /// How a newly swept share is valued, and whether each slot's episode has tracked the
+    /// station yet (the `conditional` reward stops there).
+    search_reward: SearchReward,
+    found: Vec<bool>,
+    /// Each slot's latest observation's newly swept share, valued by `search_reward`.
     gain: Vec<f64>,
 }
 
@@ -53,12 +57,15 @@ impl BeliefFilter {
             input: model.map(|_| cfg.ddpg_input),
             coverage: (cfg.coverage_cells > 0)
                 .then(|| vec![CoverageMap::new(Geometry::default(), cfg.coverage_cells); slots]),
+            search_reward: cfg.search_reward,
+            found: vec![false; slots],
             gain: vec![0.0; slots],
         }
     }
 
-    /// The share of the spawn volume that `slot`'s latest observation newly covered: 0 without
-    /// a coverage map, and 0 after a reset (an episode's first position is no step's gain).
+    /// The share of the spawn volume that `slot`'s latest observation newly covered, valued by
+    /// the config's [`SearchReward`]: 0 without a coverage map, and 0 after a reset (an
+    /// episode's first position is no step's gain).
     pub fn coverage_gain(&self, slot: usize) -> f64 {
         self.gain[slot]
     }
@@ -79,10 +86,17 @@ impl BeliefFilter {
             let map = &mut maps[s];
             if p.first {
                 map.clear();
+                self.found[s] = false;
             }
             let (x, y, h) = position_of(&p.obs);
+            let before = map.covered();
             let gain = map.visit(x, y, h);
-            self.gain[s] = if p.first { 0.0 } else { gain };
+            self.gain[s] = if p.first {
+                0.0
+            } else {
+                self.search_reward.value(gain, before, self.found[s])
+            };
+            self.found[s] |= p.tracked;
             features.extend(map.features(x, y));
         }
         let features =
@@ -195,5 +209,72 @@ impl BeliefFilter {
             })
         })?;
         self.with_coverage(belief, slots, percepts)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A percept at map position (x, y, h) km (Eq. 20's scaling inverted).
+    fn at(x: f64, y: f64, h: f64, tracked: bool, first: bool) -> Percept {
+        let mut obs = [0.0f32; 9];
+        obs[0] = ((x + 7.5) / 15.0) as f32;
+        obs[1] = ((y + 7.5) / 15.0) as f32;
+        obs[2] = ((h - 0.5) / 7.5) as f32;
+        Percept {
+            obs,
+            tracked,
+            reward: 0.0,
+            first,
+        }
+    }
+
+    #[test]
+    fn the_conditional_search_reward_divides_by_what_is_left_and_stops_once_tracked() {
+        let cfg = AgentConfig {
+            belief: false,
+            search_reward: SearchReward::Conditional,
+            ..AgentConfig::tuned()
+        };
+        let mut filter = BeliefFilter::new(&cfg, None, 1);
+        // The same path through a map of our own, for the shares.
+        let mut map = CoverageMap::new(Geometry::default(), cfg.coverage_cells);
+        let mut step = |p: Percept| {
+            let _ = filter.observe(None, &[0], &[p], None).unwrap();
+            filter.coverage_gain(0)
+        };
+        let path = [(-5.0, -5.0), (-2.0, -5.0), (1.0, -5.0), (4.0, -5.0)];
+        // The positions as the filter decodes them from the f32 observation.
+        let visit = |map: &mut CoverageMap, k: usize| {
+            let (x, y, h) = position_of(&at(path[k].0, path[k].1, 4.0, false, false).obs);
+            map.visit(x, y, h)
+        };
+        assert_eq!(
+            step(at(-5.0, -5.0, 4.0, false, true)),
+            0.0,
+            "a reset pays nothing"
+        );
+        visit(&mut map, 0);
+        let before = map.covered();
+        let swept = visit(&mut map, 1);
+        assert!(swept > 0.01, "{swept}");
+        let paid = step(at(-2.0, -5.0, 4.0, false, false));
+        assert!((paid - swept / (1.0 - before)).abs() < 1e-12, "{paid}");
+        assert!(paid > swept);
+        // This step tracks the station: its own sweep still pays, the next one does not.
+        let before = map.covered();
+        let swept = visit(&mut map, 2);
+        let paid = step(at(1.0, -5.0, 4.0, true, false));
+        assert!((paid - swept / (1.0 - before)).abs() < 1e-12, "{paid}");
+        assert!(visit(&mut map, 3) > 0.01);
+        assert_eq!(
+            step(at(4.0, -5.0, 4.0, false, false)),
+            0.0,
+            "found: no more search reward"
+        );
+        // A new episode forgets the station.
+        step(at(-5.0, -5.0, 4.0, false, true));
+        assert!(step(at(-2.0, -5.0, 4.0, false, false)) > 0.01);
     }
 }

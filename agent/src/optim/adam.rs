@@ -84,6 +84,11 @@ impl Adam {
         (self.x, self.g) = (x, g);
     }
 
+    /// Sets the learning rate of the steps to come (its moments stay as they are).
+    pub fn set_lr(&mut self, lr: f64) {
+        self.lr = lr;
+    }
+
     /// The step of the elements of `x` in `ranges` from the gradient `g`:
     ///
     ///   m ← m + (1 − β₁)(g − m),  v ← v + (1 − β₂)(g² − v),
