@@ -6,11 +6,12 @@ use explorer_model::policy::PolicyKind;
 use explorer_model::{Level, RuleSet};
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::str::FromStr;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::Duration;
 
-use crate::config::{AgentConfig, BeliefInputs, Preset};
+use crate::config::{AgentConfig, Preset};
 use crate::env::{EpisodeSpec, DEFAULT_SERVER};
 use crate::eval::{evaluate, EvalPolicy, EvalSettings};
 use crate::report::{report, ReportSettings};
@@ -206,64 +207,59 @@ fn minutes(flag: &str, m: f64) -> Result<Duration> {
     Ok(Duration::from_secs_f64(m * 60.0))
 }
 
-/// `cfg` with each action held for `seconds` of flight (0 = none), its step counts converted
-/// anew at env step `tau`.
-/// `cfg` with DDPG's learning rates halving every `seconds` of flight (0 = constant), its
-/// step fields converted anew at `tau`; only a preset with time scales in seconds has one.
-fn with_lr_half_life(cfg: AgentConfig, seconds: f64, tau: f64) -> Result<AgentConfig> {
+/// `cfg` with the time scale that `set` writes at `seconds` of flight (0 = none) for the flag
+/// `flag`, its step fields converted anew at env step `tau`.
+fn with_seconds(
+    cfg: AgentConfig,
+    flag: &str,
+    seconds: f64,
+    tau: f64,
+    set: impl FnOnce(&mut TimeScales, Option<f64>),
+) -> Result<AgentConfig> {
     if !(seconds.is_finite() && seconds >= 0.0) {
-        bail!("--lr-half-life {seconds}: must be a finite number of seconds ≥ 0");
+        bail!("{flag} {seconds}: must be a finite number of seconds ≥ 0");
     }
-    let Some(ts) = cfg.time_scales else {
-        bail!(
-            "--lr-half-life: the {} preset has no time scales in seconds; use --preset tuned",
-            cfg.preset
-        );
-    };
-    let ts = TimeScales {
-        lr_half_life_s: (seconds > 0.0).then_some(seconds),
-        ..ts
-    };
-    Ok(AgentConfig {
-        time_scales: Some(ts),
-        ..cfg
-    }
-    .at_tau(tau))
+    let value = (seconds > 0.0).then_some(seconds);
+    cfg.with_time_scales(tau, |ts| set(ts, value))
+        .map_err(|e| anyhow::anyhow!("{flag}: {e}; use --preset tuned"))
 }
 
+/// `cfg` with each action held for `seconds` of flight (0 = none).
 fn with_action_repeat(cfg: AgentConfig, seconds: f64, tau: f64) -> Result<AgentConfig> {
-    if !(seconds.is_finite() && seconds >= 0.0) {
-        bail!("--action-repeat {seconds}: must be a finite number of seconds ≥ 0");
-    }
-    cfg.with_action_repeat_s((seconds > 0.0).then_some(seconds), tau)
-        .map_err(|e| anyhow::anyhow!("--action-repeat: {e}; use --preset tuned"))
+    with_seconds(cfg, "--action-repeat", seconds, tau, |ts, v| {
+        ts.action_repeat_s = v
+    })
+}
+
+/// `cfg` with DDPG's learning rates halving every `seconds` of flight (0 = constant).
+fn with_lr_half_life(cfg: AgentConfig, seconds: f64, tau: f64) -> Result<AgentConfig> {
+    with_seconds(cfg, "--lr-half-life", seconds, tau, |ts, v| {
+        ts.lr_half_life_s = v
+    })
+}
+
+/// The value of flag `flag`, parsed.
+fn parse_flag<T: FromStr<Err = String>>(value: &str, flag: &str) -> Result<T> {
+    value
+        .parse()
+        .map_err(anyhow::Error::msg)
+        .context(flag.to_string())
 }
 
 fn train_settings(a: TrainArgs) -> Result<TrainSettings> {
     let spec = spec(&a.server)?;
-    let preset: Preset = a
-        .preset
-        .parse()
-        .map_err(anyhow::Error::msg)
-        .context("--preset")?;
+    let preset: Preset = parse_flag(&a.preset, "--preset")?;
     // `tuned` converts its seconds with the level's τ; `paper` keeps Table 2 per step.
     let mut cfg = AgentConfig::preset_at(preset, spec.level.tau())
         .map_err(anyhow::Error::msg)
         .context("--level")?;
-    if let Some(seconds) = a.lr_half_life {
-        cfg = with_lr_half_life(cfg, seconds, spec.level.tau())?;
-    }
     cfg.belief = match a.belief.as_str() {
         "on" => true,
         "off" => false,
         other => bail!("--belief `{other}`: allowed on or off"),
     };
     if let Some(b) = &a.belief_inputs {
-        let inputs: BeliefInputs = b
-            .parse()
-            .map_err(anyhow::Error::msg)
-            .context("--belief-inputs")?;
-        cfg.belief_inputs = inputs;
+        cfg.belief_inputs = parse_flag(b, "--belief-inputs")?;
     }
     if let Some(f) = a.imagined_fraction {
         cfg.imagined_fraction = f;
@@ -274,14 +270,14 @@ fn train_settings(a: TrainArgs) -> Result<TrainSettings> {
     if let Some(seconds) = a.action_repeat {
         cfg = with_action_repeat(cfg, seconds, spec.level.tau())?;
     }
+    if let Some(seconds) = a.lr_half_life {
+        cfg = with_lr_half_life(cfg, seconds, spec.level.tau())?;
+    }
     if let Some(b) = a.coverage_bonus {
         cfg.coverage_bonus = b;
     }
     if let Some(r) = &a.search_reward {
-        cfg.search_reward = r
-            .parse()
-            .map_err(anyhow::Error::msg)
-            .context("--search-reward")?;
+        cfg.search_reward = parse_flag(r, "--search-reward")?;
     }
     cfg.validate()
         .map_err(anyhow::Error::msg)

@@ -269,8 +269,8 @@ impl AgentConfig {
             actor_hidden: 300,
             critic_hidden: 300,
             actor_lr: 3e-5,
-            lr_half_life_steps: None,
             critic_lr: 3e-5,
+            lr_half_life_steps: None,
             adam_beta1: 0.9,
             adam_beta2: 0.999,
             adam_eps: 1e-8,
@@ -315,7 +315,6 @@ impl AgentConfig {
             actor_hidden: 256,
             critic_hidden: 256,
             actor_lr: 1e-4,
-            lr_half_life_steps: None,
             critic_lr: 1e-3,
             replay_capacity: 200_000,
             updates_per_step: 0.5,
@@ -385,25 +384,23 @@ impl AgentConfig {
         self
     }
 
-    /// This config with each action held for `seconds` of flight (none = a decision every env
-    /// step) and its step fields converted anew at env step `tau` (s). Only a config with
-    /// time scales in seconds has a hold to set.
-    pub fn with_action_repeat_s(
+    /// This config with its time scales in seconds changed by `set` and its step fields
+    /// converted anew at env step `tau` (s). Only a config with time scales in seconds has
+    /// them to set.
+    pub fn with_time_scales(
         self,
-        seconds: Option<f64>,
         tau: f64,
+        set: impl FnOnce(&mut TimeScales),
     ) -> Result<AgentConfig, String> {
-        let Some(ts) = self.time_scales else {
+        let Some(mut ts) = self.time_scales else {
             return Err(format!(
                 "the {} preset has no time scales in seconds to convert",
                 self.preset
             ));
         };
+        set(&mut ts);
         Ok(AgentConfig {
-            time_scales: Some(TimeScales {
-                action_repeat_s: seconds,
-                ..ts
-            }),
+            time_scales: Some(ts),
             ..self
         }
         .at_tau(tau))
@@ -575,6 +572,8 @@ pub const ACTION_DIM: i64 = 2;
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+
     #[test]
     fn learning_rates_halve_every_half_life() {
         assert_eq!(lr_scale(123, None), 1.0);
@@ -583,8 +582,6 @@ mod tests {
         assert_eq!(lr_scale(3000, Some(1000)), 0.125);
         assert!((lr_scale(500, Some(1000)) - 0.5f64.sqrt()).abs() < 1e-15);
     }
-
-    use super::*;
 
     #[test]
     fn presets_are_valid_and_the_paper_preset_has_table_2() {

@@ -207,7 +207,7 @@ mod tests {
     /// The `tuned` preset with a decision every env step, at `tau`.
     fn tuned_without_repeat(tau: f64) -> AgentConfig {
         AgentConfig::tuned()
-            .with_action_repeat_s(None, tau)
+            .with_time_scales(tau, |ts| ts.action_repeat_s = None)
             .unwrap()
     }
 
@@ -306,6 +306,20 @@ mod tests {
             .for_tau(tau)
         };
         assert_eq!(hold(0.45, 0.2).action_repeat, 2);
+        assert_eq!(hold(0.04, 0.1).action_repeat, 1);
+        let st = hold(0.45, 0.2);
+        assert_eq!(st.bptt_window, 40);
+        assert!((st.gamma - 0.95f64.powf(0.4)).abs() < 1e-15);
+        assert!(TimeScales {
+            action_repeat_s: Some(f64::NAN),
+            ..AgentConfig::tuned_time_scales()
+        }
+        .validate()
+        .is_err());
+    }
+
+    #[test]
+    fn the_lr_half_life_converts_with_the_decision_period_and_must_be_positive() {
         // A half-life of 1 M s of flight: 1 M decisions at D0, 1 M decisions of 1 s at D3
         // with the 1 s hold, 10 M env steps at D3 without it.
         let half = |hold: Option<f64>, tau: f64| {
@@ -329,16 +343,6 @@ mod tests {
             .unwrap_err();
             assert!(e.contains("lr_half_life_s"), "{e}");
         }
-        assert_eq!(hold(0.04, 0.1).action_repeat, 1);
-        let st = hold(0.45, 0.2);
-        assert_eq!(st.bptt_window, 40);
-        assert!((st.gamma - 0.95f64.powf(0.4)).abs() < 1e-15);
-        assert!(TimeScales {
-            action_repeat_s: Some(f64::NAN),
-            ..AgentConfig::tuned_time_scales()
-        }
-        .validate()
-        .is_err());
     }
 
     #[test]

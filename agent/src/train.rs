@@ -349,11 +349,8 @@ impl Learner {
 
     /// DDPG's learning rates for the transitions counted so far (the config's half-life).
     fn schedule_learning_rates(&mut self) {
-        let half_life = self.agent.cfg.lr_half_life_steps;
-        if half_life.is_some() {
-            let k = lr_scale(self.progress.env_steps, half_life);
-            self.agent.ddpg.scale_learning_rates(k);
-        }
+        let k = lr_scale(self.progress.env_steps, self.agent.cfg.lr_half_life_steps);
+        self.agent.ddpg.scale_learning_rates(k);
     }
 
     /// Counts `n` more transitions. When that reaches `belief_freeze_steps`, the belief model
@@ -778,8 +775,9 @@ pub fn train(s: &TrainSettings, stop: Arc<AtomicBool>) -> Result<TrainSummary> {
 
 /// The reward a transition carries in replay (docs/agent.md Sec. 4): the env's dense terms
 /// weighted by `dense_reward_scale`, the kill's +100 as it is, and the intrinsic reward for
-/// the share `gain` of the spawn volume newly swept. The belief model and the metrics see the
-/// env's reward only.
+/// the newly swept share `gain`, as the config's `search_reward` values it
+/// ([`BeliefFilter::coverage_gain`]). The belief model and the metrics see the env's reward
+/// only.
 fn training_reward(cfg: &AgentConfig, r: &Sensed, gain: f64) -> f32 {
     let w = cfg.dense_reward_scale;
     let env = if w == 1.0 {
