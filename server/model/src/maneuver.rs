@@ -177,6 +177,10 @@ pub struct Maneuver {
 
 /// One cycle of Sec. III-B: from position `p`, velocity `v` (direction of motion `nose`, the
 /// last heading if the speed is 0) and desired acceleration direction `d`, fly for τ.
+///
+/// Inlined into `Episode::step`, its one caller in a step: the call and its by-reference
+/// arguments cost about 60 of a step's 1 263 instructions (docs/results/benchmarks.md).
+#[inline]
 pub fn maneuver(p: &Vec3, v: &Vec3, nose: &Vec3, d: &Vec3, params: &Params) -> Maneuver {
     let frame = AirborneFrame::from_direction(nose);
     let a_max = frame.overload_box(params);

@@ -38,6 +38,8 @@ pub fn detects(observer: &Vec3, target: &Vec3, rho_max: f64, rcs: f64) -> bool {
 /// Eq. 9–10 for a target with `signature` moving along `heading()`: the RCS (and the heading
 /// under it) is computed only when the target is within ρ_max at all (ξ ≤ 1 never sees
 /// further), which spares the angle and the heading's norm on most steps of a search.
+/// Inlined into the radar pass, where the range test is the whole call on most steps.
+#[inline]
 pub fn sees(
     observer: &Vec3,
     target: &Vec3,
