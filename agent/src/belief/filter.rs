@@ -244,37 +244,36 @@ mod tests {
             let _ = filter.observe(None, &[0], &[p], None).unwrap();
             filter.coverage_gain(0)
         };
+        // The path, 4 km up: percept k, tracked or not, first of its episode or not.
         let path = [(-5.0, -5.0), (-2.0, -5.0), (1.0, -5.0), (4.0, -5.0)];
+        let on =
+            |k: usize, tracked: bool, first: bool| at(path[k].0, path[k].1, 4.0, tracked, first);
         // The positions as the filter decodes them from the f32 observation.
         let visit = |map: &mut CoverageMap, k: usize| {
-            let (x, y, h) = position_of(&at(path[k].0, path[k].1, 4.0, false, false).obs);
+            let (x, y, h) = position_of(&on(k, false, false).obs);
             map.visit(x, y, h)
         };
-        assert_eq!(
-            step(at(-5.0, -5.0, 4.0, false, true)),
-            0.0,
-            "a reset pays nothing"
-        );
+        assert_eq!(step(on(0, false, true)), 0.0, "a reset pays nothing");
         visit(&mut map, 0);
         let before = map.covered();
         let swept = visit(&mut map, 1);
         assert!(swept > 0.01, "{swept}");
-        let paid = step(at(-2.0, -5.0, 4.0, false, false));
+        let paid = step(on(1, false, false));
         assert!((paid - swept / (1.0 - before)).abs() < 1e-12, "{paid}");
         assert!(paid > swept);
         // This step tracks the station: its own sweep still pays, the next one does not.
         let before = map.covered();
         let swept = visit(&mut map, 2);
-        let paid = step(at(1.0, -5.0, 4.0, true, false));
+        let paid = step(on(2, true, false));
         assert!((paid - swept / (1.0 - before)).abs() < 1e-12, "{paid}");
         assert!(visit(&mut map, 3) > 0.01);
         assert_eq!(
-            step(at(4.0, -5.0, 4.0, false, false)),
+            step(on(3, false, false)),
             0.0,
             "found: no more search reward"
         );
         // A new episode forgets the station.
-        step(at(-5.0, -5.0, 4.0, false, true));
-        assert!(step(at(-2.0, -5.0, 4.0, false, false)) > 0.01);
+        step(on(0, false, true));
+        assert!(step(on(1, false, false)) > 0.01);
     }
 }
