@@ -16,7 +16,8 @@
 # "--belief off").
 #
 # With validation, the agent evaluated is the one selected on the validation seeds
-# (RUN/best), in both modes: deterministic (trained-<level>) and with σ = NOISE
+# (RUN/best; with EXTRA="--finalists 3", the winner of a final round among the three best
+# validations, on seeds of its own), in both modes: deterministic (trained-<level>) and with σ = NOISE
 # (trained-<level>-noisy); without, the last checkpoint.
 set -euo pipefail
 cd "$(dirname "$0")/../.."

@@ -12,7 +12,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use crate::config::{AgentConfig, Preset};
-use crate::env::{EpisodeSpec, DEFAULT_SERVER};
+use crate::env::{EpisodeSpec, DEFAULT_SERVER, MAX_EPISODES};
 use crate::eval::{evaluate, EvalPolicy, EvalSettings};
 use crate::report::{report, ReportSettings};
 use crate::selection::Validation;
@@ -132,6 +132,14 @@ struct TrainArgs {
     /// σ of the noisy validation mode (0 = deterministic only).
     #[arg(long, default_value_t = 0.05)]
     validation_noise: f64,
+    /// Agents kept as finalists (the best by validation) and played again at the end on
+    /// seeds of their own, the winner becoming RUN_DIR/best (1 = no final round: the best
+    /// validation is the result).
+    #[arg(long, default_value_t = 1)]
+    finalists: usize,
+    /// Episodes per mode of the final round.
+    #[arg(long, default_value_t = 500)]
+    final_episodes: u64,
 }
 
 #[derive(Debug, Args)]
@@ -282,6 +290,7 @@ fn train_settings(a: TrainArgs) -> Result<TrainSettings> {
     cfg.validate()
         .map_err(anyhow::Error::msg)
         .context("configuration")?;
+    let validation = validation(&a)?;
     Ok(TrainSettings {
         server: a.server.server,
         spec,
@@ -295,11 +304,7 @@ fn train_settings(a: TrainArgs) -> Result<TrainSettings> {
         progress_every: Duration::from_secs_f64(a.progress_seconds.max(0.0)),
         resume: a.resume,
         verbose: !a.quiet,
-        validation: validation(
-            a.validate_minutes,
-            a.validation_episodes,
-            a.validation_noise,
-        )?,
+        validation,
     })
 }
 
@@ -311,18 +316,35 @@ fn noise(flag: &str, v: f64) -> Result<f64> {
     Ok(v)
 }
 
-fn validation(every_minutes: f64, episodes: u64, sigma: f64) -> Result<Option<Validation>> {
-    if every_minutes == 0.0 {
+fn validation(a: &TrainArgs) -> Result<Option<Validation>> {
+    if a.validate_minutes == 0.0 {
         return Ok(None);
     }
-    if episodes == 0 {
-        bail!("--validation-episodes 0: must be at least 1");
+    if !(1..=MAX_FINALISTS).contains(&a.finalists) {
+        bail!(
+            "--finalists {}: must lie in 1..={MAX_FINALISTS} (1 = no final round)",
+            a.finalists
+        );
     }
     Ok(Some(Validation {
-        every: minutes("--validate-minutes", every_minutes)?,
-        episodes,
-        noise: noise("--validation-noise", sigma)?,
+        every: minutes("--validate-minutes", a.validate_minutes)?,
+        episodes: episode_count("--validation-episodes", a.validation_episodes)?,
+        noise: noise("--validation-noise", a.validation_noise)?,
+        finalists: a.finalists,
+        final_episodes: episode_count("--final-episodes", a.final_episodes)?,
     }))
+}
+
+/// Finalists a run may keep (each is a copy of the agent on disk).
+const MAX_FINALISTS: usize = 20;
+
+/// A count of evaluation or selection episodes: at least 1, and few enough that its seeds stay
+/// apart from the other sets ([`MAX_EPISODES`]).
+fn episode_count(flag: &str, n: u64) -> Result<u64> {
+    if !(1..=MAX_EPISODES).contains(&n) {
+        bail!("{flag} {n}: must lie in 1..={MAX_EPISODES}");
+    }
+    Ok(n)
 }
 
 fn eval_settings(a: EvalArgs) -> Result<EvalSettings> {
@@ -334,9 +356,10 @@ fn eval_settings(a: EvalArgs) -> Result<EvalSettings> {
         }
         _ => bail!("give exactly one of --checkpoint PATH or --policy random|lawnmower|oracle"),
     };
-    if a.episodes == 0 || a.parallel == 0 {
-        bail!("--episodes and --parallel must be at least 1");
+    if a.parallel == 0 {
+        bail!("--parallel 0: must be at least 1");
     }
+    let episodes = episode_count("--episodes", a.episodes)?;
     let level = spec.level.to_string().to_lowercase();
     let name = a.name.unwrap_or_else(|| match &policy {
         EvalPolicy::Baseline(k) => format!("{k}-{level}"),
@@ -350,7 +373,7 @@ fn eval_settings(a: EvalArgs) -> Result<EvalSettings> {
         server: a.server.server,
         spec,
         policy,
-        episodes: a.episodes,
+        episodes,
         parallel: a.parallel,
         name,
         out_dir: a.out,
@@ -465,5 +488,45 @@ mod tests {
         }
         let e = with_action_repeat(AgentConfig::paper(), 1.0, tau).unwrap_err();
         assert!(e.to_string().contains("paper"), "{e}");
+    }
+
+    /// The `train` settings of a command line (after `explorer-agent train`).
+    fn train_line(args: &[&str]) -> Result<TrainSettings> {
+        let line = ["explorer-agent", "train", "--run-dir", "/tmp/unused"];
+        let cli = Cli::try_parse_from(line.iter().chain(args)).unwrap();
+        match cli.command {
+            Command::Train(a) => train_settings(a),
+            _ => unreachable!("a train command line"),
+        }
+    }
+
+    #[test]
+    fn selection_flags_are_checked_and_off_by_default() {
+        assert!(train_line(&[]).unwrap().validation.is_none());
+        let v = train_line(&["--validate-minutes", "2"])
+            .unwrap()
+            .validation
+            .unwrap();
+        assert_eq!((v.episodes, v.finalists, v.final_episodes), (200, 1, 500));
+        let v = train_line(&["--validate-minutes", "2", "--finalists", "3"])
+            .unwrap()
+            .validation
+            .unwrap();
+        assert_eq!(v.finalists, 3);
+        let too_many = (MAX_EPISODES + 1).to_string();
+        for (flag, bad) in [
+            ("--finalists", "0"),
+            ("--finalists", "21"),
+            ("--final-episodes", "0"),
+            ("--validation-episodes", "0"),
+            ("--validation-episodes", too_many.as_str()),
+        ] {
+            let e = train_line(&["--validate-minutes", "2", flag, bad]).unwrap_err();
+            assert!(
+                e.to_string()
+                    .starts_with(&format!("{flag} {bad}: must lie in")),
+                "{e}"
+            );
+        }
     }
 }

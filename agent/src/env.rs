@@ -385,11 +385,23 @@ pub fn eval_seed(index: u64) -> u64 {
     (1u64 << 63) | index
 }
 
-/// The seed of validation episode `index`, 2⁶³ + 2⁶² + i: apart from the training seeds (below
-/// 2⁶³) and the evaluation seeds (2⁶³ + i, i < 2⁶²), so checkpoint selection never sees either.
+/// The seed of validation episode `index`, 2⁶³ + 2⁶² + i for i < 2⁶¹: apart from the training
+/// seeds (below 2⁶³) and the evaluation seeds (2⁶³ + i, i < 2⁶²), so checkpoint selection never
+/// sees either.
 pub fn validation_seed(index: u64) -> u64 {
     (3u64 << 62) | index
 }
+
+/// The seed of episode `index` of checkpoint selection's final round, 2⁶³ + 2⁶² + 2⁶¹ + i:
+/// apart from the validation seeds too, so the finalists are scored on episodes that did not
+/// choose them.
+pub fn final_seed(index: u64) -> u64 {
+    (7u64 << 61) | index
+}
+
+/// The most episodes an evaluation, a validation or a final round may play: so their seed
+/// ranges stay apart.
+pub const MAX_EPISODES: u64 = 1 << 61;
 
 #[cfg(test)]
 mod tests {
@@ -400,9 +412,14 @@ mod tests {
         for i in 0..10_000 {
             assert_eq!(train_seed(7, i) >> 63, 0);
             assert_eq!(eval_seed(i) >> 62, 0b10);
-            assert_eq!(validation_seed(i) >> 62, 0b11);
+            assert_eq!(validation_seed(i) >> 61, 0b110);
+            assert_eq!(final_seed(i) >> 61, 0b111);
         }
         assert_eq!(validation_seed(5), (1 << 63) + (1 << 62) + 5);
+        assert_eq!(final_seed(5), (1 << 63) + (1 << 62) + (1 << 61) + 5);
+        let last = MAX_EPISODES - 1;
+        assert_eq!(validation_seed(last) >> 61, 0b110);
+        assert_eq!(eval_seed(last) >> 62, 0b10);
         assert_ne!(train_seed(7, 1), train_seed(7, 2));
     }
 

@@ -364,8 +364,11 @@ fn table_markdown(runs: &[Run], evals: &[(PathBuf, EvalSummary)]) -> String {
                         .iter()
                         .map(|m| format!("σ {} WR {:.1}", m.noise, m.wr))
                         .collect();
+                    let round = v
+                        .finalists
+                        .map_or_else(String::new, |n| format!(" (final round of {n})"));
                     format!(
-                        "at {} steps, {} episodes: {}",
+                        "at {} steps, {} episodes{round}: {}",
                         v.env_steps,
                         v.episodes,
                         modes.join(" / ")

@@ -748,6 +748,7 @@ pub fn train(s: &TrainSettings, stop: Arc<AtomicBool>) -> Result<TrainSummary> {
     if let Some(sel) = selector.as_mut() {
         let secs = base.train_seconds + started.elapsed().as_secs_f64();
         validate(&rt, &client, s, sel, &learner, secs)?;
+        final_round(&rt, &client, s, sel)?;
     }
     learner.progress.train_seconds = base.train_seconds + started.elapsed().as_secs_f64();
     let rec = progress_record(&learner, &base, started, &recent, &mut losses);
@@ -817,6 +818,42 @@ fn validate(
             modes.join(", "),
             if kept { "  → best" } else { "" }
         );
+    }
+    Ok(())
+}
+
+/// Checkpoint selection's final round among the finalists (after the training budget).
+fn final_round(
+    rt: &tokio::runtime::Runtime,
+    client: &explorer_proto::v1::explorer_client::ExplorerClient<tonic::transport::Channel>,
+    s: &TrainSettings,
+    sel: &mut Selector,
+) -> Result<()> {
+    let started = Instant::now();
+    let Some(round) = sel.final_round(rt, client, s.spec)? else {
+        return Ok(());
+    };
+    if s.verbose {
+        eprintln!(
+            "final round ({} episodes per mode, {:.1} s):",
+            round.episodes,
+            started.elapsed().as_secs_f64()
+        );
+        for (i, f) in round.finalists.iter().enumerate() {
+            let modes: Vec<String> = f
+                .validation
+                .modes
+                .iter()
+                .zip(&f.final_modes)
+                .map(|(v, m)| format!("σ {}: WR {:.1} → {:.1} %", m.noise, v.wr, m.wr))
+                .collect();
+            eprintln!(
+                "  at {} steps: {}{}",
+                f.validation.env_steps,
+                modes.join(", "),
+                if i == round.chosen { "  → best" } else { "" }
+            );
+        }
     }
     Ok(())
 }

@@ -3,18 +3,22 @@
 
 mod common;
 
+use explorer_agent::agent::Agent;
 use explorer_agent::config::AgentConfig;
-use explorer_agent::env::EpisodeSpec;
+use explorer_agent::env::{connect, EpisodeSpec};
 use explorer_agent::eval::{evaluate, EvalPolicy, EvalSettings};
 use explorer_agent::metrics::{read_jsonl, EpisodeRecord};
 use explorer_agent::report::{report, ReportSettings};
-use explorer_agent::selection::{Validation, ValidationRecord};
+use explorer_agent::selection::{
+    FinalRound, FinalistRecord, Selector, Validation, ValidationRecord,
+};
 use explorer_agent::train::{train, ProgressRecord, TrainSettings};
 use explorer_model::policy::PolicyKind;
 use explorer_model::{Level, RuleSet};
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::Duration;
+use tch::Device;
 
 use common::{quiet_settings, small_config, temp_dir, ServerProcess};
 
@@ -41,6 +45,8 @@ fn train_resume_evaluate_and_report_through_the_server() {
             every: Duration::from_secs(3600),
             episodes: 16,
             noise: 0.05,
+            finalists: 1,
+            final_episodes: 1,
         }),
         ..quiet_settings(&server, spec, small_config(), run_dir.clone(), 3)
     };
@@ -210,4 +216,105 @@ fn paper_preset_ablation_and_belief_inputs_train_through_the_server() {
         assert_eq!(summary.progress.belief_updates > 0, name != "off", "{name}");
         let _ = std::fs::remove_dir_all(&run_dir);
     }
+}
+
+/// Checkpoint selection keeps the best `finalists` agents by validation and, in the final
+/// round, makes the one with the best score on the final seeds `best`.
+#[test]
+fn the_final_round_plays_the_finalists_again_and_keeps_its_winner() {
+    tch::set_num_threads(1);
+    let server = server();
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .unwrap();
+    let client = rt
+        .block_on(connect(&format!("http://{}", server.addr)))
+        .unwrap();
+    let spec = EpisodeSpec {
+        level: Level::D0,
+        rule_set: RuleSet::Paper,
+        step_limit: Some(400),
+    };
+    let run_dir = temp_dir("e2e-final-round");
+    let settings = Validation {
+        every: Duration::from_secs(3600),
+        episodes: 8,
+        noise: 0.05,
+        finalists: 2,
+        final_episodes: 8,
+    };
+    let mut selector = Selector::open(&run_dir, settings).unwrap();
+    // Three untrained agents (torch draws each one's weights anew) as if met at steps 100-300.
+    for env_steps in [100, 200, 300] {
+        let agent = Agent::new(small_config(), Device::Cpu).unwrap();
+        selector
+            .validate(&rt, &client, spec, &agent, env_steps, 1.0)
+            .unwrap();
+    }
+    let validations: Vec<ValidationRecord> = read_jsonl(&run_dir.join("validation.jsonl")).unwrap();
+    assert_eq!(validations.len(), 3);
+    // The two best by (WR, PMC), the earlier of equals first.
+    let mut ranked = validations.clone();
+    ranked.sort_by(|a, b| {
+        let (x, y) = (a.top().unwrap(), b.top().unwrap());
+        (y.wr, y.pmc)
+            .partial_cmp(&(x.wr, x.pmc))
+            .unwrap()
+            .then(a.env_steps.cmp(&b.env_steps))
+    });
+    let name = |steps: u64| format!("ckpt-{steps:012}");
+    let mut kept: Vec<String> = std::fs::read_dir(run_dir.join("finalists"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    kept.sort();
+    let mut expected: Vec<String> = ranked[..2].iter().map(|r| name(r.env_steps)).collect();
+    expected.sort();
+    assert_eq!(kept, expected, "validations {validations:?}");
+
+    let round = selector.final_round(&rt, &client, spec).unwrap().unwrap();
+    let on_disk: FinalRound =
+        serde_json::from_str(&std::fs::read_to_string(run_dir.join("final-round.json")).unwrap())
+            .unwrap();
+    assert_eq!(on_disk, round);
+    let order: Vec<u64> = round
+        .finalists
+        .iter()
+        .map(|f| f.validation.env_steps)
+        .collect();
+    assert_eq!(order, [ranked[0].env_steps, ranked[1].env_steps]);
+    // The winner has the best final score; of equal ones, the better by validation.
+    let top = |f: &FinalistRecord| {
+        f.final_modes.iter().fold((f64::MIN, f64::MIN), |b, m| {
+            if (m.wr, m.pmc) > b {
+                (m.wr, m.pmc)
+            } else {
+                b
+            }
+        })
+    };
+    let (a, b) = (top(&round.finalists[0]), top(&round.finalists[1]));
+    assert_eq!(round.chosen, usize::from(b > a));
+    let chosen = &round.finalists[round.chosen];
+    for f in &round.finalists {
+        assert_eq!(f.final_modes.len(), 2);
+    }
+    // `best` is the winner's agent, with its final-round scores.
+    let best: ValidationRecord = serde_json::from_str(
+        &std::fs::read_to_string(run_dir.join("best/selection.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(best.finalists, Some(2));
+    assert_eq!(best.env_steps, chosen.validation.env_steps);
+    assert_eq!(best.modes, chosen.final_modes);
+    assert!(best.seeds.contains("2^61"), "{}", best.seeds);
+    let actor = |dir: &std::path::Path| std::fs::read(dir.join("actor.safetensors")).unwrap();
+    assert_eq!(
+        actor(&run_dir.join("best")),
+        actor(&run_dir.join("finalists").join(name(best.env_steps)))
+    );
+    Agent::load(&run_dir.join("best"), Device::Cpu).unwrap();
+    let _ = std::fs::remove_dir_all(&run_dir);
 }

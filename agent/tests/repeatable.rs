@@ -55,6 +55,8 @@ fn a_seed_repeats_its_run_whether_or_not_it_validates() {
         every: Duration::from_millis(150),
         episodes: 4,
         noise: 0.05,
+        finalists: 1,
+        final_episodes: 1,
     };
     let (some, validated) = run("repeat-validated", Some(often));
     assert_eq!(none, 0);
