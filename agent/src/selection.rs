@@ -178,12 +178,12 @@ fn best_mode(modes: &[ModeScore]) -> Option<ModeScore> {
         .reduce(|best, m| if m.beats(&best) { m } else { best })
 }
 
-/// The selection state of a run: the best record so far and the finalists.
+/// The selection state of a run: the best validations so far, ranked (the first is `best`;
+/// with `finalists` below 2 it is the only one).
 #[derive(Debug)]
 pub struct Selector {
     settings: Validation,
     run_dir: PathBuf,
-    best: Option<ModeScore>,
     finalists: Vec<Finalist>,
     history: JsonlWriter,
 }
@@ -208,6 +208,7 @@ impl Selector {
     /// The selector of `run_dir`, continuing from its finalists, or else from its
     /// `best/selection.json`, if there are any.
     pub fn open(run_dir: &Path, settings: Validation) -> Result<Selector> {
+        let keep = settings.finalists.max(1);
         let mut finalists = Vec::new();
         let root = run_dir.join(FINALISTS);
         if root.is_dir() {
@@ -218,17 +219,15 @@ impl Selector {
                 }
             }
         }
+        let best = run_dir.join(BEST);
+        if finalists.is_empty() && best.join(SELECTION).is_file() {
+            finalists.extend(Finalist::new(read_selection(&best)?));
+        }
         finalists.sort_by(Finalist::rank);
-        let best_dir = run_dir.join(BEST);
-        let best = match finalists.first() {
-            Some(f) => Some(f.top),
-            None if best_dir.join(SELECTION).is_file() => read_selection(&best_dir)?.top(),
-            None => None,
-        };
+        finalists.truncate(keep);
         Ok(Selector {
             settings,
             run_dir: run_dir.to_path_buf(),
-            best,
             finalists,
             history: JsonlWriter::append(&run_dir.join(HISTORY))?,
         })
@@ -288,16 +287,14 @@ impl Selector {
             finalists: None,
         };
         self.history.write(&record)?;
-        let top = record.top().context("a validation has at least one mode")?;
-        let keep = self.best.is_none_or(|b| top.beats(&b));
-        if keep {
+        let new = Finalist::new(record.clone()).context("a validation has at least one mode")?;
+        let name = new.dir_name();
+        let (admitted, out) = admit(&mut self.finalists, v.finalists.max(1), new);
+        let best = admitted && self.finalists[0].record.env_steps == env_steps;
+        if best {
             save_selected(&self.run_dir.join(BEST), agent, &record)?;
-            self.best = Some(top);
         }
         if v.finalists >= 2 {
-            let new = Finalist::new(record.clone()).context("a validation has a mode")?;
-            let name = new.dir_name();
-            let (admitted, out) = admit(&mut self.finalists, v.finalists, new);
             let root = self.run_dir.join(FINALISTS);
             if admitted {
                 fs::create_dir_all(&root).with_context(|| format!("create {}", root.display()))?;
@@ -308,7 +305,7 @@ impl Selector {
                 fs::remove_dir_all(&dir).with_context(|| format!("remove {}", dir.display()))?;
             }
         }
-        Ok((record, keep))
+        Ok((record, best))
     }
 
     /// The final round: plays every finalist again, in each mode, on the final seeds, makes
@@ -320,7 +317,7 @@ impl Selector {
         client: &ExplorerClient<Channel>,
         spec: EpisodeSpec,
     ) -> Result<Option<FinalRound>> {
-        if self.settings.finalists < 2 || self.finalists.len() < 2 {
+        if self.finalists.len() < 2 {
             return Ok(None);
         }
         let episodes = self.settings.final_episodes;
