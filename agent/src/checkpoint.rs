@@ -36,6 +36,12 @@ const LATEST: &str = "latest";
 /// Checkpoints of a run kept on disk (the newest ones).
 const KEEP: usize = 2;
 
+/// The directory name of the agent taken after `env_steps` transitions: `ckpt-<env steps>`,
+/// zero-padded so that names sort by steps (checkpoints and selection's finalists).
+pub fn checkpoint_name(env_steps: u64) -> String {
+    format!("ckpt-{env_steps:012}")
+}
+
 /// Creates checkpoint `name` under `run_dir/checkpoints/` by filling a temporary directory
 /// with `fill` and renaming it, then points `latest` at it and prunes older checkpoints.
 pub fn commit_checkpoint(

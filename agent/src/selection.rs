@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use crate::agent::Agent;
-use crate::checkpoint::{replace_dir, write_text_atomic};
+use crate::checkpoint::{checkpoint_name, replace_dir, write_text_atomic};
 use crate::env::{final_seed, validation_seed, EpisodeSpec};
 use crate::eval::{play, Actor};
 use crate::metrics::JsonlWriter;
@@ -36,6 +36,13 @@ pub struct Validation {
     pub finalists: usize,
     /// Episodes per mode of the final round.
     pub final_episodes: u64,
+}
+
+impl Validation {
+    /// How many of the best validations are kept: `finalists`, and at least the best.
+    fn kept(&self) -> usize {
+        self.finalists.max(1)
+    }
 }
 
 /// Episodes stepped in parallel while validating.
@@ -143,7 +150,7 @@ impl Finalist {
     }
 
     fn dir_name(&self) -> String {
-        format!("ckpt-{:012}", self.record.env_steps)
+        checkpoint_name(self.record.env_steps)
     }
 }
 
@@ -208,7 +215,7 @@ impl Selector {
     /// The selector of `run_dir`, continuing from its finalists, or else from its
     /// `best/selection.json`, if there are any.
     pub fn open(run_dir: &Path, settings: Validation) -> Result<Selector> {
-        let keep = settings.finalists.max(1);
+        let keep = settings.kept();
         let mut finalists = Vec::new();
         let root = run_dir.join(FINALISTS);
         if root.is_dir() {
@@ -289,7 +296,7 @@ impl Selector {
         self.history.write(&record)?;
         let new = Finalist::new(record.clone()).context("a validation has at least one mode")?;
         let name = new.dir_name();
-        let (admitted, out) = admit(&mut self.finalists, v.finalists.max(1), new);
+        let (admitted, out) = admit(&mut self.finalists, v.kept(), new);
         let best = admitted && self.finalists[0].record.env_steps == env_steps;
         if best {
             save_selected(&self.run_dir.join(BEST), agent, &record)?;

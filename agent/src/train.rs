@@ -15,7 +15,9 @@ use tch::{Device, Tensor};
 
 use crate::agent::Agent;
 use crate::belief::{BeliefFilter, BeliefModel, Percept, SequenceMemory, SequenceRecorder};
-use crate::checkpoint::{commit_checkpoint, resolve_checkpoint, write_atomic, write_text_atomic};
+use crate::checkpoint::{
+    checkpoint_name, commit_checkpoint, resolve_checkpoint, write_atomic, write_text_atomic,
+};
 use crate::config::{lr_scale, AgentConfig, ACTION_DIM};
 use crate::ddpg::Ddpg;
 use crate::env::{connect, train_seed, BatchEnv, EpisodeSpec, Sensed};
@@ -301,8 +303,7 @@ impl Learner {
     }
 
     fn save(&self, run_dir: &Path) -> Result<PathBuf> {
-        let name = format!("ckpt-{:012}", self.progress.env_steps);
-        commit_checkpoint(run_dir, &name, |dir| {
+        commit_checkpoint(run_dir, &checkpoint_name(self.progress.env_steps), |dir| {
             self.agent.save(dir)?;
             let mut named = self.replay.state();
             if let Some(m) = &self.memory {

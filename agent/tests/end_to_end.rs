@@ -4,13 +4,15 @@
 mod common;
 
 use explorer_agent::agent::Agent;
+use explorer_agent::checkpoint::checkpoint_name;
 use explorer_agent::config::AgentConfig;
 use explorer_agent::env::{connect, EpisodeSpec};
 use explorer_agent::eval::{evaluate, EvalPolicy, EvalSettings};
 use explorer_agent::metrics::{read_jsonl, EpisodeRecord};
 use explorer_agent::report::{report, ReportSettings};
 use explorer_agent::selection::{
-    FinalRound, FinalistRecord, Selector, Validation, ValidationRecord,
+    FinalRound, FinalistRecord, Selector, Validation, ValidationRecord, BEST, FINALISTS,
+    FINAL_ROUND,
 };
 use explorer_agent::train::{train, ProgressRecord, TrainSettings};
 use explorer_model::policy::PolicyKind;
@@ -264,20 +266,21 @@ fn the_final_round_plays_the_finalists_again_and_keeps_its_winner() {
             .unwrap()
             .then(a.env_steps.cmp(&b.env_steps))
     });
-    let name = |steps: u64| format!("ckpt-{steps:012}");
-    let mut kept: Vec<String> = std::fs::read_dir(run_dir.join("finalists"))
+    let mut kept: Vec<String> = std::fs::read_dir(run_dir.join(FINALISTS))
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
         .collect();
     kept.sort();
-    let mut expected: Vec<String> = ranked[..2].iter().map(|r| name(r.env_steps)).collect();
+    let mut expected: Vec<String> = ranked[..2]
+        .iter()
+        .map(|r| checkpoint_name(r.env_steps))
+        .collect();
     expected.sort();
     assert_eq!(kept, expected, "validations {validations:?}");
 
     let round = selector.final_round(&rt, &client, spec).unwrap().unwrap();
     let on_disk: FinalRound =
-        serde_json::from_str(&std::fs::read_to_string(run_dir.join("final-round.json")).unwrap())
-            .unwrap();
+        serde_json::from_str(&std::fs::read_to_string(run_dir.join(FINAL_ROUND)).unwrap()).unwrap();
     assert_eq!(on_disk, round);
     let order: Vec<u64> = round
         .finalists
@@ -303,7 +306,7 @@ fn the_final_round_plays_the_finalists_again_and_keeps_its_winner() {
     }
     // `best` is the winner's agent, with its final-round scores.
     let best: ValidationRecord = serde_json::from_str(
-        &std::fs::read_to_string(run_dir.join("best/selection.json")).unwrap(),
+        &std::fs::read_to_string(run_dir.join(BEST).join("selection.json")).unwrap(),
     )
     .unwrap();
     assert_eq!(best.finalists, Some(2));
@@ -312,9 +315,13 @@ fn the_final_round_plays_the_finalists_again_and_keeps_its_winner() {
     assert!(best.seeds.contains("2^61"), "{}", best.seeds);
     let actor = |dir: &std::path::Path| std::fs::read(dir.join("actor.safetensors")).unwrap();
     assert_eq!(
-        actor(&run_dir.join("best")),
-        actor(&run_dir.join("finalists").join(name(best.env_steps)))
+        actor(&run_dir.join(BEST)),
+        actor(
+            &run_dir
+                .join(FINALISTS)
+                .join(checkpoint_name(best.env_steps))
+        )
     );
-    Agent::load(&run_dir.join("best"), Device::Cpu).unwrap();
+    Agent::load(&run_dir.join(BEST), Device::Cpu).unwrap();
     let _ = std::fs::remove_dir_all(&run_dir);
 }
