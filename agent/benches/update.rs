@@ -125,6 +125,10 @@ fn main() {
         belief: false,
         ..AgentConfig::tuned()
     };
+    println!(
+        "DDPG's own loops at {} ({threads} torch thread(s))",
+        explorer_agent::simd::width()
+    );
     let mut on_rates = Vec::new();
     let mut off_rates = Vec::new();
     let mut elbo_rates = Vec::new();

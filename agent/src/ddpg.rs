@@ -317,12 +317,12 @@ impl Ddpg {
             *g = dm * (1.0 - m * m);
         }
         let dza = sized(&mut sc.dza, b * ha);
-        al.hidden_gradient(&actor.params, &sc.za, b, &sc.pre, dza);
-        al.parameter_gradient(
+        al.gradient(
+            &actor.params,
             batch.state(),
             &sc.za,
             &sc.pre,
-            &sc.dza,
+            dza,
             &mut self.actor_grad,
         );
         self.actor_opt
@@ -368,12 +368,12 @@ impl Ddpg {
             *q = err * (2.0 / b as f32);
         }
         let dq = &sc.q[..b];
-        cl.hidden_gradient(&critic.params, &sc.zc, b, dq, sized(&mut sc.dzc, b * hc));
-        cl.parameter_gradient(
+        cl.gradient(
+            &critic.params,
             batch.state_action(),
             &sc.zc,
             dq,
-            &sc.dzc,
+            sized(&mut sc.dzc, b * hc),
             &mut self.critic_grad,
         );
         self.critic_opt
@@ -481,9 +481,14 @@ fn critic_forward(
 /// Eq. 12: θ' ← σ θ + (1 − σ) θ', as θ' + σ (θ − θ').
 pub fn soft_update(target: &mut [f32], source: &[f32], sigma: f64) {
     let s = sigma as f32;
-    for (t, &v) in target.iter_mut().zip(source) {
-        *t += s * (v - *t);
-    }
+    crate::simd::widest(
+        #[inline(always)]
+        || {
+            for (t, &v) in target.iter_mut().zip(source) {
+                *t += s * (v - *t);
+            }
+        },
+    );
 }
 
 /// The parameters of `target` (the target of `source`'s network) moved into one buffer
@@ -653,13 +658,7 @@ mod tests {
         use rand::Rng;
         let (cfg, mut ddpg) = tuned_without_belief(4);
         let mut twin = twin(&cfg, &ddpg);
-        let d = cfg.ddpg_state_dim();
-        let mut replay = crate::replay::ReplayBuffer::new(64, d as usize, 2);
-        let state = Tensor::rand([40, d], cpu());
-        let mut stored = batch_from(&state, &random_actions(40), 0.0);
-        stored.reward = Tensor::randn([40, 1], cpu());
-        stored.terminated = Tensor::rand([40, 1], cpu()).ge(0.7).to_kind(Kind::Float);
-        replay.push(&stored);
+        let (replay, stored) = random_replay(&cfg, 40);
         let mut rows = Vec::new();
         replay.sample_rows(32, &mut rand_pcg::Pcg64Mcg::new(5), &mut rows);
         assert_eq!(rows.len(), 32 * replay.width());
@@ -683,6 +682,43 @@ mod tests {
         for (a, b) in ddpg.nets.iter().zip(&twin.nets) {
             assert_eq!(a.params, b.params);
         }
+    }
+
+    /// Updates at the CPU's widest vector width (crate::simd) make the baseline build's
+    /// updates bit for bit: the same losses and parameters after several updates (on a CPU
+    /// with neither AVX2 nor AVX-512 the two are the same code).
+    #[test]
+    fn updates_at_the_widest_vector_width_have_the_baselines_bits() {
+        let (cfg, mut wide) = tuned_without_belief(6);
+        let mut baseline = twin(&cfg, &wide);
+        let (replay, _) = random_replay(&cfg, 200);
+        let mut rng = rand_pcg::Pcg64Mcg::new(9);
+        let mut rows = Vec::new();
+        for _ in 0..5 {
+            replay.sample_rows(cfg.batch_size, &mut rng, &mut rows);
+            let at_width = wide.update_rows(&rows);
+            let at_baseline = crate::simd::at_baseline(|| baseline.update_rows(&rows));
+            assert_eq!(at_width, at_baseline);
+        }
+        for (a, b) in wide.nets.iter().zip(&baseline.nets) {
+            assert_eq!(a.params, b.params);
+        }
+        let s = Tensor::randn([7, cfg.ddpg_state_dim()], cpu());
+        let mu = wide.act(&s);
+        assert!(mu.equal(&crate::simd::at_baseline(|| baseline.act(&s))));
+    }
+
+    /// A replay memory of `n` random transitions (uniform states and actions, normal
+    /// rewards, about 3 in 10 terminal), and those transitions.
+    fn random_replay(cfg: &AgentConfig, n: i64) -> (crate::replay::ReplayBuffer, Transitions) {
+        let d = cfg.ddpg_state_dim();
+        let mut replay = crate::replay::ReplayBuffer::new(n as usize + 24, d as usize, 2);
+        let state = Tensor::rand([n, d], cpu());
+        let mut stored = batch_from(&state, &random_actions(n), 0.0);
+        stored.reward = Tensor::randn([n, 1], cpu());
+        stored.terminated = Tensor::rand([n, 1], cpu()).ge(0.7).to_kind(Kind::Float);
+        replay.push(&stored);
+        (replay, stored)
     }
 
     /// A batch of transitions from `state` and `action` with the given reward.

@@ -11,8 +11,10 @@
 //!
 //! The large products go to nalgebra's `gemm` (matrixmultiply's kernels, chosen at run time
 //! for the CPU); those with a dimension of 5 or less (the output layers, the action columns)
-//! are loops here, and nalgebra's own small-matrix path is never entered.
+//! are loops here, and nalgebra's own small-matrix path is never entered. The loops run inside
+//! [`widest`], at the CPU's widest vector width, with the same bits at every width.
 
+use crate::simd::widest;
 use anyhow::{bail, Context, Result};
 use nalgebra::{DMatrixView, DMatrixViewMut, Dyn};
 use std::ops::Range;
@@ -118,6 +120,7 @@ pub fn gemm(a: Mat<'_>, b: Mat<'_>, beta: f32, c: &mut [f32]) {
 }
 
 /// Σ aᵢ bᵢ, in eight running sums (which the compiler keeps in vector registers).
+#[inline(always)]
 pub fn dot(a: &[f32], b: &[f32]) -> f32 {
     let mut acc = [0f32; 8];
     let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
@@ -136,18 +139,32 @@ pub fn dot(a: &[f32], b: &[f32]) -> f32 {
 }
 
 /// y ← y + α x.
+#[inline(always)]
 fn axpy(alpha: f32, x: &[f32], y: &mut [f32]) {
     for (y, x) in y.iter_mut().zip(x) {
         *y += alpha * x;
     }
 }
 
-/// Σ over the rows of a row-major `rows` × `cols` matrix, into `out`.
-fn sum_rows(m: &[f32], cols: usize, out: &mut [f32]) {
-    out[..cols].fill(0.0);
-    for r in m.chunks_exact(cols) {
-        axpy(1.0, r, &mut out[..cols]);
+/// The parts of `buf` at `ranges` (which do not overlap), in the order of `ranges`.
+fn parts_mut<'a, const N: usize>(
+    mut buf: &'a mut [f32],
+    ranges: [&Range<usize>; N],
+) -> [&'a mut [f32]; N] {
+    let mut order: [usize; N] = std::array::from_fn(|i| i);
+    order.sort_by_key(|&i| ranges[i].start);
+    let mut parts: [Option<&'a mut [f32]>; N] = std::array::from_fn(|_| None);
+    let mut at = 0;
+    for i in order {
+        let r = ranges[i];
+        assert!(r.start >= at, "overlapping parameter ranges");
+        let (_, rest) = std::mem::take(&mut buf).split_at_mut(r.start - at);
+        let (part, rest) = rest.split_at_mut(r.len());
+        parts[i] = Some(part);
+        buf = rest;
+        at = r.end;
     }
+    parts.map(|p| p.expect("a part for every range"))
 }
 
 /// What a first layer's pre-activation starts from ([`Layout::pre_activation`]).
@@ -254,7 +271,10 @@ impl Layout {
         let (b, h, k) = (x.rows, self.hidden, x.cols);
         let z = &mut z[..b * h];
         if k == 2 {
-            self.two_columns(p, x, start, base, z);
+            widest(
+                #[inline(always)]
+                || self.two_columns(p, x, start, base, z),
+            );
             return;
         }
         match base {
@@ -270,6 +290,7 @@ impl Layout {
     }
 
     /// [`Layout::pre_activation`] of two columns (the actions), with the base, in one pass.
+    #[inline(always)]
     fn two_columns(&self, p: &[f32], x: Mat<'_>, start: usize, base: Base<'_>, z: &mut [f32]) {
         let h = self.hidden;
         let cols = self.w1_columns(p, start, 2);
@@ -297,19 +318,61 @@ impl Layout {
         let (h, m) = (self.hidden, self.output);
         let (w2, b2) = (self.w2(p), &p[self.b2.clone()]);
         // Row by row, so that the dot products read a row the ReLU has just written.
-        for (r, hr) in z_to_h[..rows * h].chunks_exact_mut(h).enumerate() {
-            for v in hr.iter_mut() {
-                *v = v.max(0.0);
-            }
-            for o in 0..m {
-                y[r * m + o] = dot(hr, w2.row(o)) + b2[o];
-            }
-        }
+        widest(
+            #[inline(always)]
+            || {
+                for (r, hr) in z_to_h[..rows * h].chunks_exact_mut(h).enumerate() {
+                    for v in hr.iter_mut() {
+                        *v = v.max(0.0);
+                    }
+                    for o in 0..m {
+                        y[r * m + o] = dot(hr, w2.row(o)) + b2[o];
+                    }
+                }
+            },
+        );
     }
 
     /// ∂L/∂z = (g W₂) ⊙ [h > 0] into `dz` (B × hidden), from g = ∂L/∂y: `dy` holds B rows, or
     /// one row that stands for every row.
     pub fn hidden_gradient(&self, p: &[f32], hid: &[f32], rows: usize, dy: &[f32], dz: &mut [f32]) {
+        self.backward(p, hid, rows, dy, dz, None);
+    }
+
+    /// ∂L/∂z as [`Layout::hidden_gradient`] writes it, and the gradients of the parameters,
+    /// written into `grad` (laid out like the parameters), from the pass on input x (all
+    /// input columns) that kept `hid`, with g = ∂L/∂y in `dy`.
+    pub fn gradient(
+        &self,
+        p: &[f32],
+        x: Mat<'_>,
+        hid: &[f32],
+        dy: &[f32],
+        dz: &mut [f32],
+        grad: &mut [f32],
+    ) {
+        let (b, h) = (x.rows, self.hidden);
+        assert_eq!(x.cols, self.input, "the whole input");
+        self.backward(p, hid, b, dy, dz, Some(&mut *grad));
+        gemm(
+            Mat::rows(dz, b, h, h).t(),
+            x,
+            0.0,
+            &mut grad[self.w1.clone()],
+        );
+    }
+
+    /// ∂L/∂z row by row; with `grad`, also ∂L/∂W₂ = gᵀ h, ∂L/∂b₂ = Σ g and ∂L/∂b₁ = Σ ∂L/∂z,
+    /// each summed over the rows in their order as the rows go, while a row is in cache.
+    fn backward(
+        &self,
+        p: &[f32],
+        hid: &[f32],
+        rows: usize,
+        dy: &[f32],
+        dz: &mut [f32],
+        grad: Option<&mut [f32]>,
+    ) {
         let (h, m) = (self.hidden, self.output);
         let w2 = self.w2(p);
         let per_row = dy.len() == rows * m;
@@ -318,24 +381,43 @@ impl Layout {
             "dy: {} values for {rows} rows",
             dy.len()
         );
-        for (r, (dzr, hr)) in dz[..rows * h]
-            .chunks_exact_mut(h)
-            .zip(hid.chunks_exact(h))
-            .enumerate()
-        {
-            let g = if per_row { &dy[r * m..(r + 1) * m] } else { dy };
-            for (d, &w) in dzr.iter_mut().zip(w2.row(0)) {
-                *d = g[0] * w;
-            }
-            for (o, &go) in g.iter().enumerate().skip(1) {
-                axpy(go, w2.row(o), dzr);
-            }
-            // A select of what is there, not a conditional store, so that the loop vectorizes
-            // (a select of a product does not).
-            for (d, &hv) in dzr.iter_mut().zip(hr) {
-                *d = if hv > 0.0 { *d } else { 0.0 };
-            }
-        }
+        let mut sums = grad.map(|g| {
+            let parts = parts_mut(g, [&self.w2, &self.b1, &self.b2]);
+            parts.map(|part| {
+                part.fill(0.0);
+                part
+            })
+        });
+        widest(
+            #[inline(always)]
+            || {
+                for (r, (dzr, hr)) in dz[..rows * h]
+                    .chunks_exact_mut(h)
+                    .zip(hid.chunks_exact(h))
+                    .enumerate()
+                {
+                    let g = if per_row { &dy[r * m..(r + 1) * m] } else { dy };
+                    for (d, &w) in dzr.iter_mut().zip(w2.row(0)) {
+                        *d = g[0] * w;
+                    }
+                    for (o, &go) in g.iter().enumerate().skip(1) {
+                        axpy(go, w2.row(o), dzr);
+                    }
+                    // A select of what is there, not a conditional store, so that the loop
+                    // vectorizes (a select of a product does not).
+                    for (d, &hv) in dzr.iter_mut().zip(hr) {
+                        *d = if hv > 0.0 { *d } else { 0.0 };
+                    }
+                    if let Some([w2g, b1g, b2g]) = sums.as_mut() {
+                        for (o, &go) in g.iter().enumerate() {
+                            axpy(go, hr, &mut w2g[o * h..(o + 1) * h]);
+                        }
+                        axpy(1.0, g, b2g);
+                        axpy(1.0, dzr, b1g);
+                    }
+                }
+            },
+        );
     }
 
     /// ∂L/∂x for the input columns `start..start + k` (B × k), from `dz` = ∂L/∂z:
@@ -351,40 +433,18 @@ impl Layout {
         let h = self.hidden;
         let cols = self.w1_columns(p, start, k);
         let mut out = Vec::with_capacity(rows * k);
-        for dzr in dz[..rows * h].chunks_exact(h) {
-            out.extend(cols.chunks_exact(h).map(|c| dot(dzr, c)));
-        }
-        out
-    }
-
-    /// The gradients of the parameters, written into `grad` (laid out like the parameters),
-    /// from the pass on input x (all input columns) that kept `hid`, with g = ∂L/∂y in `dy`
-    /// (B × m) and ∂L/∂z in `dz` ([`Layout::hidden_gradient`]).
-    pub fn parameter_gradient(
-        &self,
-        x: Mat<'_>,
-        hid: &[f32],
-        dy: &[f32],
-        dz: &[f32],
-        grad: &mut [f32],
-    ) {
-        let (b, h, m) = (x.rows, self.hidden, self.output);
-        assert_eq!(x.cols, self.input, "the whole input");
-        let w2 = &mut grad[self.w2.clone()];
-        w2.fill(0.0);
-        for (r, hr) in hid[..b * h].chunks_exact(h).enumerate() {
-            for o in 0..m {
-                axpy(dy[r * m + o], hr, &mut w2[o * h..(o + 1) * h]);
-            }
-        }
-        sum_rows(&dy[..b * m], m, &mut grad[self.b2.clone()]);
-        gemm(
-            Mat::rows(dz, b, h, h).t(),
-            x,
-            0.0,
-            &mut grad[self.w1.clone()],
+        widest(
+            #[inline(always)]
+            || {
+                // Loops, not an iterator's map, so that the dot products are inlined here.
+                for dzr in dz[..rows * h].chunks_exact(h) {
+                    for c in cols.chunks_exact(h) {
+                        out.push(dot(dzr, c));
+                    }
+                }
+            },
         );
-        sum_rows(&dz[..b * h], h, &mut grad[self.b1.clone()]);
+        out
     }
 }
 
@@ -433,19 +493,27 @@ mod tests {
         assert_eq!(dot(&a, &b), 342.0);
     }
 
-    /// The forward pass, the split first layer, and every gradient are autograd's.
+    /// The forward pass, the split first layer, and every gradient are autograd's, for an
+    /// actor's two outputs and a critic's one, with a hidden width that is a multiple of
+    /// eight (the dot products' running sums) and one that is not.
     #[test]
     fn the_passes_and_gradients_are_autograds() {
+        for (h, m) in [(16, 2), (16, 1), (19, 2), (21, 1)] {
+            passes_and_gradients(h, m);
+        }
+    }
+
+    fn passes_and_gradients(h: i64, m: i64) {
         tch::manual_seed(3);
         let vs = nn::VarStore::new(Device::Cpu);
-        let (n, h, m, b) = (9i64, 16i64, 2i64, 12i64);
+        let (n, b) = (9i64, 12i64);
         let net = Mlp2::new(&(vs.root() / "q"), n, h, m);
         let params = named_parameters(&vs);
         let flat = flatten(&params);
         let l = Layout::of("q", &params).unwrap();
         assert_eq!(
             (l.input, l.hidden, l.output, l.len()),
-            (9, 16, 2, (n * h + h + h * m + m) as usize)
+            (9, h as usize, m as usize, (n * h + h + h * m + m) as usize)
         );
         let p = values(&flat);
         let x = Tensor::randn([b, n], (Kind::Float, Device::Cpu));
@@ -492,10 +560,11 @@ mod tests {
         let (dx_ref, dp) = grads.split_last().unwrap();
         let dp_ref = Tensor::cat(&dp.iter().map(|t| t.reshape([-1])).collect::<Vec<_>>(), 0);
         let gv = values(&g);
-        let mut dz = vec![0f32; (b * h) as usize];
-        l.hidden_gradient(&p, &z, b as usize, &gv, &mut dz);
-        let mut dp_hand = vec![0f32; l.len()];
-        l.parameter_gradient(xm, &z, &gv, &dz, &mut dp_hand);
+        let (mut dz, mut dp_hand) = (vec![0f32; (b * h) as usize], vec![7f32; l.len()]);
+        l.gradient(&p, xm, &z, &gv, &mut dz, &mut dp_hand);
+        let mut dz_alone = vec![0f32; (b * h) as usize];
+        l.hidden_gradient(&p, &z, b as usize, &gv, &mut dz_alone);
+        assert_eq!(dz_alone, dz);
         let scale = dp_ref.abs().max().double_value(&[]);
         assert!(gap(&dp_hand, &dp_ref) <= 1e-5 * scale, "parameters");
         let dx = l.input_gradient(&p, &dz, b as usize, 7, 2);
@@ -504,10 +573,10 @@ mod tests {
             "input columns"
         );
         // One row of dy stands for every row.
-        let one = [0.5f32, -1.0];
+        let one: Vec<f32> = [0.5f32, -1.0][..m as usize].to_vec();
         let mut dz_one = vec![0f32; (b * h) as usize];
         l.hidden_gradient(&p, &z, b as usize, &one, &mut dz_one);
-        let every: Vec<f32> = (0..b).flat_map(|_| one).collect();
+        let every: Vec<f32> = (0..b).flat_map(|_| one.iter().copied()).collect();
         l.hidden_gradient(&p, &z, b as usize, &every, &mut dz);
         assert_eq!(dz_one, dz);
     }

@@ -7,7 +7,7 @@
 //! - [`optim`], [`gaussian`], [`mlp`]: the building blocks (AdaDelta and Adam on tensors).
 //! - [`belief`]: generative model, recognition LSTM, ELBO, sequence memory, online filter.
 //! - [`ddpg`], [`dense`], [`replay`], [`noise`]: the actor-critic (its networks computed in
-//!   Rust memory).
+//!   Rust memory; [`simd`] runs their loops at the CPU's widest vector width).
 //! - [`coverage`]: the search memory (what the own radar has swept) and its intrinsic reward.
 //! - [`agent`], [`checkpoint`]: the agent as one value, atomic files and checkpoints.
 //! - [`selection`]: checkpoint selection on validation seeds.
@@ -34,6 +34,7 @@ pub mod png_file;
 pub mod replay;
 pub mod report;
 pub mod selection;
+pub mod simd;
 pub mod tensor_ring;
 pub mod time_scale;
 pub mod train;

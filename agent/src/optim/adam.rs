@@ -102,15 +102,20 @@ impl Adam {
         let c2 = 1.0 - self.beta2.powi(t);
         let (w1, w2) = ((1.0 - self.beta1) as f32, (1.0 - self.beta2) as f32);
         let (step, root_c2, eps) = ((-self.lr / c1) as f32, c2.sqrt() as f32, self.eps as f32);
-        for r in ranges {
-            let (x, g) = (&mut x[r.clone()], &g[r.clone()]);
-            let (m, v) = (&mut self.m[r.clone()], &mut self.v[r.clone()]);
-            for (((x, &g), m), v) in x.iter_mut().zip(g).zip(m).zip(v) {
-                *m += w1 * (g - *m);
-                *v += w2 * (g * g - *v);
-                *x += (*m * step) / (v.sqrt() / root_c2 + eps);
-            }
-        }
+        crate::simd::widest(
+            #[inline(always)]
+            || {
+                for r in ranges {
+                    let (x, g) = (&mut x[r.clone()], &g[r.clone()]);
+                    let (m, v) = (&mut self.m[r.clone()], &mut self.v[r.clone()]);
+                    for (((x, &g), m), v) in x.iter_mut().zip(g).zip(m).zip(v) {
+                        *m += w1 * (g - *m);
+                        *v += w2 * (g * g - *v);
+                        *x += (*m * step) / (v.sqrt() / root_c2 + eps);
+                    }
+                }
+            },
+        );
     }
 }
 
