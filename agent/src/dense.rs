@@ -498,37 +498,39 @@ mod tests {
     /// eight (the dot products' running sums) and one that is not.
     #[test]
     fn the_passes_and_gradients_are_autograds() {
-        for (h, m) in [(16, 2), (16, 1), (19, 2), (21, 1)] {
-            passes_and_gradients(h, m);
+        // Inputs narrower than matrixmultiply's 16-column panels, and wider with a remainder.
+        for (n, h, m) in [(9, 16, 2), (9, 16, 1), (21, 19, 2), (38, 21, 1)] {
+            passes_and_gradients(n, h, m);
         }
     }
 
-    fn passes_and_gradients(h: i64, m: i64) {
+    fn passes_and_gradients(n: i64, h: i64, m: i64) {
         tch::manual_seed(3);
         let vs = nn::VarStore::new(Device::Cpu);
-        let (n, b) = (9i64, 12i64);
+        let b = 12i64;
+        let (nu, k) = (n as usize, n as usize - 2);
         let net = Mlp2::new(&(vs.root() / "q"), n, h, m);
         let params = named_parameters(&vs);
         let flat = flatten(&params);
         let l = Layout::of("q", &params).unwrap();
         assert_eq!(
             (l.input, l.hidden, l.output, l.len()),
-            (9, h as usize, m as usize, (n * h + h + h * m + m) as usize)
+            (nu, h as usize, m as usize, (n * h + h + h * m + m) as usize)
         );
         let p = values(&flat);
         let x = Tensor::randn([b, n], (Kind::Float, Device::Cpu));
         let xv = values(&x);
         let xm = Mat::rows(&xv, b as usize, n as usize, n as usize);
-        // Whole, and as the first 7 columns plus the last 2.
+        // Whole, and as the first n − 2 columns plus the last 2.
         let (mut z, mut y) = (vec![0f32; (b * h) as usize], vec![0f32; (b * m) as usize]);
         l.pre_activation(&p, xm, 0, Base::Bias, &mut z);
         let mut z_split = vec![0f32; (b * h) as usize];
-        l.pre_activation(&p, xm.columns(0, 7), 0, Base::Bias, &mut z_split);
+        l.pre_activation(&p, xm.columns(0, k), 0, Base::Bias, &mut z_split);
         let first = z_split.clone();
-        l.pre_activation(&p, xm.columns(7, 2), 7, Base::Held, &mut z_split);
+        l.pre_activation(&p, xm.columns(k, 2), k, Base::Held, &mut z_split);
         // The same second part from the first part given apart, and from b₁ at one column.
         let mut z_rows = vec![0f32; (b * h) as usize];
-        l.pre_activation(&p, xm.columns(7, 2), 7, Base::Rows(&first), &mut z_rows);
+        l.pre_activation(&p, xm.columns(k, 2), k, Base::Rows(&first), &mut z_rows);
         assert_eq!(z_rows, z_split);
         let mut z_one = vec![0f32; (b * h) as usize];
         l.pre_activation(&p, xm.columns(0, 1), 0, Base::Bias, &mut z_one);
@@ -567,9 +569,9 @@ mod tests {
         assert_eq!(dz_alone, dz);
         let scale = dp_ref.abs().max().double_value(&[]);
         assert!(gap(&dp_hand, &dp_ref) <= 1e-5 * scale, "parameters");
-        let dx = l.input_gradient(&p, &dz, b as usize, 7, 2);
+        let dx = l.input_gradient(&p, &dz, b as usize, k, 2);
         assert!(
-            gap(&dx, &dx_ref.narrow(1, 7, 2).contiguous()) < 1e-5,
+            gap(&dx, &dx_ref.narrow(1, k as i64, 2).contiguous()) < 1e-5,
             "input columns"
         );
         // One row of dy stands for every row.
