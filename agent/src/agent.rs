@@ -200,7 +200,7 @@ mod tests {
         (0..3)
             .map(|i| Percept {
                 obs: std::array::from_fn(|k| ((i * 9 + k + step) as f32 * 0.37).sin()),
-                tracked: (i + step) % 2 == 0,
+                tracked: (i + step).is_multiple_of(2),
                 reward: -0.1 * (i + step) as f32,
                 first: step == 0,
             })

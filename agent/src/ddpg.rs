@@ -264,7 +264,7 @@ impl Ddpg {
         let d = self.actor_layout.input;
         let width = 2 * d + ACTION_DIM as usize + 2;
         assert!(
-            !rows.is_empty() && rows.len() % width == 0,
+            !rows.is_empty() && rows.len().is_multiple_of(width),
             "a batch of DDPG's row width {width}, not {} floats",
             rows.len()
         );

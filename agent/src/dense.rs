@@ -381,13 +381,10 @@ impl Layout {
             "dy: {} values for {rows} rows",
             dy.len()
         );
-        let mut sums = grad.map(|g| {
-            let parts = parts_mut(g, [&self.w2, &self.b1, &self.b2]);
-            parts.map(|part| {
-                part.fill(0.0);
-                part
-            })
-        });
+        let mut sums = grad.map(|g| parts_mut(g, [&self.w2, &self.b1, &self.b2]));
+        for part in sums.iter_mut().flatten() {
+            part.fill(0.0);
+        }
         widest(
             #[inline(always)]
             || {
@@ -520,7 +517,7 @@ mod tests {
         let p = values(&flat);
         let x = Tensor::randn([b, n], (Kind::Float, Device::Cpu));
         let xv = values(&x);
-        let xm = Mat::rows(&xv, b as usize, n as usize, n as usize);
+        let xm = Mat::rows(&xv, b as usize, nu, nu);
         // Whole, and as the first n − 2 columns plus the last 2.
         let (mut z, mut y) = (vec![0f32; (b * h) as usize], vec![0f32; (b * m) as usize]);
         l.pre_activation(&p, xm, 0, Base::Bias, &mut z);
@@ -537,7 +534,7 @@ mod tests {
         let w1 = &p[l.w1.clone()];
         for r in 0..b as usize {
             for i in 0..h as usize {
-                let expected = p[l.b1.start + i] + xv[r * n as usize] * w1[i * n as usize];
+                let expected = p[l.b1.start + i] + xv[r * nu] * w1[i * nu];
                 assert!((z_one[r * h as usize + i] - expected).abs() < 1e-5);
             }
         }

@@ -6,8 +6,9 @@
 //!
 //! Every width gives the same bits: Rust forms no fused multiply-add that the source does not
 //! write, and every sum here keeps its order (the dot products' eight running sums are
-//! written out), so a wider register only does more of the same operations at once. The
-//! test below holds DDPG's updates to that.
+//! written out), so a wider register only does more of the same operations at once. A test in
+//! `ddpg.rs` (`updates_at_the_widest_vector_width_have_the_baselines_bits`) holds DDPG's
+//! updates to that.
 
 #[cfg(test)]
 thread_local! {
@@ -16,6 +17,11 @@ thread_local! {
 }
 
 /// Runs `f` compiled for AVX-512 where the CPU has it, else for AVX2 and FMA, else as built.
+///
+/// Write the closure `#[inline(always)] || { … }`, and mark what it calls `#[inline(always)]`
+/// too: only code inlined into the dispatched function is compiled for the wider width. LLVM
+/// kept a plain closure of a few loops out of line, at the baseline, and nothing got faster
+/// (docs/results/benchmarks.md, "DDPG's own loops at the CPU's vector width").
 #[inline(always)]
 pub fn widest<R>(f: impl FnOnce() -> R) -> R {
     #[cfg(test)]

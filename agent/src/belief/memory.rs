@@ -195,7 +195,7 @@ impl SequenceRecorder {
         state: impl FnOnce() -> (Tensor, Tensor),
         pre: impl FnOnce() -> (Tensor, Tensor),
     ) {
-        if t % self.window == 0 || self.open[slot].is_none() {
+        if t.is_multiple_of(self.window) || self.open[slot].is_none() {
             self.flush(slot);
             let (h0, c0) = state();
             let (pre_mean, pre_logvar) = pre();
