@@ -40,11 +40,13 @@ pub enum Net {
     CriticTarget = 3,
 }
 
-/// A network's parameters in Rust memory, and its var store with the flat buffer that holds
-/// the var store's variables (in the optimizer's order).
+/// A network's parameters in Rust memory (in its [`Layout`]'s order), and its var store with
+/// the flat buffer that holds the var store's variables (in the optimizer's order, torch's
+/// layout).
 #[derive(Debug)]
 struct Stored {
     params: Vec<f32>,
+    layout: Layout,
     vs: nn::VarStore,
     flat: Tensor,
 }
@@ -52,14 +54,23 @@ struct Stored {
 impl Stored {
     /// Writes the parameters into the var store.
     fn mirror(&self) {
-        let t = Tensor::from_slice(&self.params);
+        let t = Tensor::from_slice(&self.torch_order());
         tch::no_grad(|| self.flat.shallow_clone().copy_(&t));
     }
 
     /// Reads the parameters back from the var store.
     fn pull(&mut self) {
         let n = self.params.len();
-        self.flat.copy_data(&mut self.params, n);
+        let mut torch = vec![0.0; n];
+        self.flat.copy_data(&mut torch, n);
+        self.layout.from_torch(&torch, &mut self.params);
+    }
+
+    /// The parameters in the var store's order.
+    fn torch_order(&self) -> Vec<f32> {
+        let mut torch = vec![0.0; self.params.len()];
+        self.layout.to_torch(&self.params, &mut torch);
+        torch
     }
 }
 
@@ -151,9 +162,10 @@ impl Ddpg {
         );
         let actor_layout = Layout::of("actor", actor_opt.parameters())?;
         let critic_layout = Layout::of("critic", critic_opt.parameters())?;
-        let stored = |vs: nn::VarStore, flat: Tensor| {
+        let stored = |vs: nn::VarStore, flat: Tensor, layout: &Layout| {
             let mut s = Stored {
                 params: vec![0.0; flat.numel()],
+                layout: layout.clone(),
                 vs,
                 flat,
             };
@@ -166,10 +178,10 @@ impl Ddpg {
             buffer_like(&critic_target_vs, &critic_opt)?,
         );
         let nets = [
-            stored(actor_vs, actor_opt.flat().shallow_clone()),
-            stored(critic_vs, critic_opt.flat().shallow_clone()),
-            stored(actor_target_vs, actor_target_flat),
-            stored(critic_target_vs, critic_target_flat),
+            stored(actor_vs, actor_opt.flat().shallow_clone(), &actor_layout),
+            stored(critic_vs, critic_opt.flat().shallow_clone(), &critic_layout),
+            stored(actor_target_vs, actor_target_flat, &actor_layout),
+            stored(critic_target_vs, critic_target_flat, &critic_layout),
         ];
         Ok(Ddpg {
             actor_grad: vec![0.0; actor_layout.len()],
@@ -381,40 +393,57 @@ impl Ddpg {
         loss / b as f64
     }
 
-    /// Both optimizers' state, named, for a checkpoint.
+    /// Both optimizers' state, named, for a checkpoint, in torch's layout (each moment
+    /// shaped and ordered as its parameter is in the var store).
     pub fn optimizer_state(&self) -> Vec<(String, Tensor)> {
         let mut out: Vec<(String, Tensor)> = Vec::new();
-        for (prefix, opt) in [
-            ("actor_opt", &self.actor_opt),
-            ("critic_opt", &self.critic_opt),
+        for (prefix, opt, layout) in [
+            ("actor_opt", &self.actor_opt, &self.actor_layout),
+            ("critic_opt", &self.critic_opt, &self.critic_layout),
         ] {
-            out.extend(
-                opt.state()
-                    .into_iter()
-                    .map(|(k, v)| (format!("{prefix}.{k}"), v)),
-            );
+            out.extend(opt.state().into_iter().map(|(k, v)| {
+                let v = if moment_of_w1(layout, &k) {
+                    layout.w1_to_torch(&v)
+                } else {
+                    v
+                };
+                (format!("{prefix}.{k}"), v)
+            }));
         }
         out
     }
 
     /// Restores [`Ddpg::optimizer_state`].
     pub fn load_optimizer_state(&mut self, named: &HashMap<String, Tensor>) -> Result<()> {
-        for (prefix, opt) in [
-            ("actor_opt", &mut self.actor_opt),
-            ("critic_opt", &mut self.critic_opt),
+        for (prefix, opt, layout) in [
+            ("actor_opt", &mut self.actor_opt, &self.actor_layout),
+            ("critic_opt", &mut self.critic_opt, &self.critic_layout),
         ] {
             let p = format!("{prefix}.");
             let sub: HashMap<String, Tensor> = named
                 .iter()
                 .filter_map(|(k, v)| {
-                    k.strip_prefix(&p)
-                        .map(|s| (s.to_owned(), v.shallow_clone()))
+                    let k = k.strip_prefix(&p)?;
+                    let v = if moment_of_w1(layout, k) {
+                        layout.w1_from_torch(v)
+                    } else {
+                        v.shallow_clone()
+                    };
+                    Some((k.to_owned(), v))
                 })
                 .collect();
             opt.load_state(&sub)?;
         }
         Ok(())
     }
+}
+
+/// Whether an optimizer's state entry `key` ("<parameter>.m" or ".v") is a moment of the
+/// net's W₁, which the buffer holds transposed.
+fn moment_of_w1(layout: &Layout, key: &str) -> bool {
+    key.strip_suffix(".m")
+        .or_else(|| key.strip_suffix(".v"))
+        .is_some_and(|name| layout.is_w1(name))
 }
 
 /// A replayed batch in Rust memory: `b` rows of S | A | R | S' | done, `width` = 2d + 4.
@@ -605,7 +634,7 @@ mod tests {
                     .map(|(_, p)| p.reshape([-1]))
                     .collect();
                 let held = Vec::<f32>::try_from(Tensor::cat(&parts, 0)).unwrap();
-                assert_eq!(held, d.nets[i].params, "{net:?}");
+                assert_eq!(held, d.nets[i].torch_order(), "{net:?}");
             }
         };
         check(&ddpg);
@@ -646,6 +675,46 @@ mod tests {
             back.act(&state).equal(&ddpg.act(&state)),
             "the loaded actor acts the same"
         );
+        for (a, b) in ddpg.nets.iter().zip(&back.nets) {
+            assert_eq!(a.params, b.params);
+        }
+    }
+
+    /// A checkpoint's optimizer state is in torch's layout, though the buffer holds W₁
+    /// transposed: after one update Adam's first moment is (1 − β₁) g, and its W₁ entry is
+    /// that of the gradient put in torch's order. Restored into a second DDPG, the next
+    /// updates are the first's, bit for bit.
+    #[test]
+    fn the_optimizer_state_is_saved_in_torchs_layout_and_restores_the_same_updates() {
+        let (cfg, mut ddpg) = tuned_without_belief(6);
+        let (_, batch) = random_batch(&cfg, 16);
+        ddpg.update(&batch);
+        let l = &ddpg.critic_layout;
+        let mut grad = vec![0f32; l.len()];
+        l.to_torch(&ddpg.critic_grad, &mut grad);
+        let state: HashMap<String, Tensor> = ddpg.optimizer_state().into_iter().collect();
+        let m = &state["critic_opt.critic.fc1.weight.m"];
+        assert_eq!(m.size(), [l.hidden as i64, l.input as i64]);
+        let m = Vec::<f32>::try_from(m.reshape([-1])).unwrap();
+        let params = ddpg.critic_opt.parameters();
+        let (_, r) = params
+            .iter()
+            .zip(crate::optim::ranges_of(params))
+            .find(|((name, _), _)| name == "critic.fc1.weight")
+            .unwrap();
+        let w1 = &grad[r];
+        let scale = w1.iter().fold(0f32, |a, g| a.max(g.abs()));
+        assert!(scale > 0.0, "a gradient to compare");
+        for (got, g) in m.iter().zip(w1) {
+            let want = (1.0 - cfg.adam_beta1 as f32) * g;
+            assert!((got - want).abs() <= 1e-6 * scale, "{got} against {want}");
+        }
+
+        let mut back = twin(&cfg, &ddpg);
+        back.load_optimizer_state(&state).unwrap();
+        for _ in 0..3 {
+            assert_eq!(ddpg.update(&batch), back.update(&batch));
+        }
         for (a, b) in ddpg.nets.iter().zip(&back.nets) {
             assert_eq!(a.params, b.params);
         }
@@ -823,12 +892,14 @@ mod tests {
             assert!(gap(&ddpg.act(&b.state), &mu) < 1e-5, "μ");
             assert!(gap(&ddpg.q_value(&b.state, &b.action), &q) < 1e-4, "Q");
             ddpg.update(&b);
-            for (name, by_hand, reference) in [
-                ("critic", &ddpg.critic_grad, &critic),
-                ("actor", &ddpg.actor_grad, &actor),
+            for (name, by_hand, layout, reference) in [
+                ("critic", &ddpg.critic_grad, &ddpg.critic_layout, &critic),
+                ("actor", &ddpg.actor_grad, &ddpg.actor_layout, &actor),
             ] {
                 let scale = reference.abs().max().double_value(&[]);
-                let err = gap(&Tensor::from_slice(by_hand), reference);
+                let mut torch_order = vec![0f32; by_hand.len()];
+                layout.to_torch(by_hand, &mut torch_order);
+                let err = gap(&Tensor::from_slice(&torch_order), reference);
                 assert!(scale > 1e-6, "{name}: a gradient to compare");
                 assert!(
                     err <= 1e-5 * scale,

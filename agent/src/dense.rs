@@ -1,8 +1,10 @@
 //! DDPG's 2FC networks computed on plain `f32` slices, forward and backward (docs/agent.md
 //! Sec. 3, "DDPG in Rust memory"). A network's parameters are one flat buffer in its
-//! optimizer's order; [`Layout`] says where W₁, b₁, W₂ and b₂ lie in it (torch's layout: a
-//! weight is out × in, row-major). Matrices are row-major slices with a row stride, so the
-//! fields of a replayed row (S | A | R | S' | done) are used where they lie, without copies.
+//! optimizer's order; [`Layout`] says where W₁, b₁, W₂ and b₂ lie in it. W₂ is torch's
+//! out × in, row-major; W₁ is held transposed, in × out, so that the products read it along
+//! its rows ([`Layout::to_torch`] and [`Layout::from_torch`] convert). Matrices are row-major
+//! slices with a row stride, so the fields of a replayed row (S | A | R | S' | done) are used
+//! where they lie, without copies.
 //!
 //! With x the input (B × n), z = x W₁ᵀ + b₁, h = relu(z), y = h W₂ᵀ + b₂ and g = ∂L/∂y:
 //!
@@ -178,9 +180,18 @@ pub enum Base<'a> {
     Rows(&'a [f32]),
 }
 
-/// Where the parameters of a 2FC net (input → hidden, ReLU, → output) lie in its flat buffer.
+/// Where the parameters of a 2FC net (input → hidden, ReLU, → output) lie in its flat buffer:
+/// the ranges of torch's parameters in its optimizer's order, with W₁ held as W₁ᵀ (input ×
+/// hidden, row-major) where torch holds hidden × input.
+///
+/// Why W₁ᵀ: matrixmultiply packs each product's right operand along its rows. In the
+/// forward product x W₁ᵀ, torch's W₁ has that operand's rows strided, and the packing
+/// gathered them element by element; W₁ᵀ's rows are contiguous, and so are those of
+/// ∂L/∂W₁ᵀ = xᵀ (∂L/∂z). The action columns of W₁ are rows of W₁ᵀ, read in place.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Layout {
+    /// The var-store path of the net's parameters, as in "actor".
+    prefix: String,
     /// Input width n.
     pub input: usize,
     /// Hidden width.
@@ -216,6 +227,7 @@ impl Layout {
             bail!("`{prefix}` is not a 2FC net: shapes {w1s:?} and {w2s:?}");
         }
         Ok(Layout {
+            prefix: prefix.to_owned(),
             input,
             hidden,
             output,
@@ -240,22 +252,79 @@ impl Layout {
         self.len() == 0
     }
 
-    fn w1<'a>(&self, p: &'a [f32]) -> Mat<'a> {
-        Mat::rows(&p[self.w1.clone()], self.hidden, self.input, self.input)
+    /// W₁ᵀ's rows `start..start + k` (W₁'s columns): k × hidden, row-major.
+    fn w1t_rows<'a>(&self, p: &'a [f32], start: usize, k: usize) -> Mat<'a> {
+        Mat::rows(self.w1_columns(p, start, k), k, self.hidden, self.hidden)
+    }
+
+    /// This buffer's parameters `ours` in torch's order (W₁ hidden × input), into `torch`.
+    pub fn to_torch(&self, ours: &[f32], torch: &mut [f32]) {
+        self.reorder(ours, torch, false);
+    }
+
+    /// Torch's order of the parameters (W₁ hidden × input), `torch`, into this buffer's.
+    pub fn from_torch(&self, torch: &[f32], ours: &mut [f32]) {
+        self.reorder(torch, ours, true);
+    }
+
+    /// Copies `from` into `to`, W₁'s part transposed: from W₁ᵀ to W₁, or back with
+    /// `into_ours`.
+    fn reorder(&self, from: &[f32], to: &mut [f32], into_ours: bool) {
+        assert!(
+            from.len() == self.len() && to.len() == self.len(),
+            "a buffer of {} parameters for a net of {}",
+            from.len(),
+            self.len()
+        );
+        to.copy_from_slice(from);
+        let (h, n, w1) = (self.hidden, self.input, self.w1.start);
+        for i in 0..h {
+            for j in 0..n {
+                let (torch, ours) = (w1 + i * n + j, w1 + j * h + i);
+                if into_ours {
+                    to[ours] = from[torch];
+                } else {
+                    to[torch] = from[ours];
+                }
+            }
+        }
+    }
+
+    /// Whether `name` (an optimizer's parameter name) is this net's W₁, the one parameter
+    /// whose order in the buffer is not torch's.
+    pub fn is_w1(&self, name: &str) -> bool {
+        name.strip_prefix(self.prefix.as_str())
+            .and_then(|rest| rest.strip_prefix('.'))
+            == Some("fc1.weight")
+    }
+
+    /// A tensor of W₁'s shape (hidden × input) whose elements are in this buffer's order (as
+    /// an optimizer's state per element is), in torch's order; [`Layout::w1_from_torch`]
+    /// undoes it.
+    pub fn w1_to_torch(&self, ours: &Tensor) -> Tensor {
+        let (h, n) = (self.hidden as i64, self.input as i64);
+        ours.reshape([n, h]).tr().contiguous()
+    }
+
+    /// W₁ (hidden × input) in torch's order, as a tensor of the same shape in this buffer's.
+    /// A tensor of another shape is returned as it is, for the restore to refuse.
+    pub fn w1_from_torch(&self, torch: &Tensor) -> Tensor {
+        let (h, n) = (self.hidden as i64, self.input as i64);
+        if torch.size() != [h, n] {
+            return torch.shallow_clone();
+        }
+        torch.tr().contiguous().reshape([h, n])
     }
 
     fn w2<'a>(&self, p: &'a [f32]) -> Mat<'a> {
         Mat::rows(&p[self.w2.clone()], self.output, self.hidden, self.hidden)
     }
 
-    /// W₁'s columns `start..start + k` as k contiguous rows of `hidden` values.
-    fn w1_columns(&self, p: &[f32], start: usize, k: usize) -> Vec<f32> {
-        let w1 = self.w1(p);
-        let mut out = Vec::with_capacity(k * self.hidden);
-        for j in start..start + k {
-            out.extend((0..self.hidden).map(|i| w1.at(i, j)));
-        }
-        out
+    /// W₁'s columns `start..start + k` as k contiguous rows of `hidden` values (W₁ᵀ's rows).
+    fn w1_columns<'a>(&self, p: &'a [f32], start: usize, k: usize) -> &'a [f32] {
+        assert!(start + k <= self.input, "columns out of range");
+        let h = self.hidden;
+        &p[self.w1.start + start * h..self.w1.start + (start + k) * h]
     }
 
     /// z ← base + x W₁[:, start..start + x.cols]ᵀ: the first layer's pre-activation from
@@ -286,7 +355,7 @@ impl Layout {
             Base::Rows(rows) => z.copy_from_slice(&rows[..b * h]),
             Base::Held => {}
         }
-        gemm(x, self.w1(p).columns(start, k).t(), 1.0, z);
+        gemm(x, self.w1t_rows(p, start, k), 1.0, z);
     }
 
     /// [`Layout::pre_activation`] of two columns (the actions), with the base, in one pass.
@@ -354,9 +423,10 @@ impl Layout {
         let (b, h) = (x.rows, self.hidden);
         assert_eq!(x.cols, self.input, "the whole input");
         self.backward(p, hid, b, dy, dz, Some(&mut *grad));
+        // ∂L/∂W₁ᵀ = xᵀ (∂L/∂z), input × hidden: the order in which the buffer holds W₁.
         gemm(
-            Mat::rows(dz, b, h, h).t(),
-            x,
+            x.t(),
+            Mat::rows(dz, b, h, h),
             0.0,
             &mut grad[self.w1.clone()],
         );
@@ -514,7 +584,12 @@ mod tests {
             (l.input, l.hidden, l.output, l.len()),
             (nu, h as usize, m as usize, (n * h + h + h * m + m) as usize)
         );
-        let p = values(&flat);
+        let torch_p = values(&flat);
+        let mut p = vec![0f32; l.len()];
+        l.from_torch(&torch_p, &mut p);
+        let mut back = vec![0f32; l.len()];
+        l.to_torch(&p, &mut back);
+        assert_eq!(back, torch_p, "the orders convert both ways");
         let x = Tensor::randn([b, n], (Kind::Float, Device::Cpu));
         let xv = values(&x);
         let xm = Mat::rows(&xv, b as usize, nu, nu);
@@ -531,7 +606,8 @@ mod tests {
         assert_eq!(z_rows, z_split);
         let mut z_one = vec![0f32; (b * h) as usize];
         l.pre_activation(&p, xm.columns(0, 1), 0, Base::Bias, &mut z_one);
-        let w1 = &p[l.w1.clone()];
+        // W₁ in torch's order: hidden × input.
+        let w1 = &torch_p[l.w1.clone()];
         for r in 0..b as usize {
             for i in 0..h as usize {
                 let expected = p[l.b1.start + i] + xv[r * nu] * w1[i * nu];
@@ -565,7 +641,9 @@ mod tests {
         l.hidden_gradient(&p, &z, b as usize, &gv, &mut dz_alone);
         assert_eq!(dz_alone, dz);
         let scale = dp_ref.abs().max().double_value(&[]);
-        assert!(gap(&dp_hand, &dp_ref) <= 1e-5 * scale, "parameters");
+        let mut dp_torch = vec![0f32; l.len()];
+        l.to_torch(&dp_hand, &mut dp_torch);
+        assert!(gap(&dp_torch, &dp_ref) <= 1e-5 * scale, "parameters");
         let dx = l.input_gradient(&p, &dz, b as usize, k, 2);
         assert!(
             gap(&dx, &dx_ref.narrow(1, k as i64, 2).contiguous()) < 1e-5,
