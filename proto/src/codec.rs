@@ -1,10 +1,14 @@
-//! The codec of every `explorer.v1` method: prost's, except that a message that does not
-//! decode (random bytes, a string field that is not UTF-8) is INVALID_ARGUMENT, as the
-//! protocol's error model says, instead of the INTERNAL that tonic-prost gives it: the sender
-//! sent something that is not the message, which is the caller's error, not the receiver's.
+//! The codec of every `explorer.v1` method: prost's, except that
+//! - a message that does not decode (random bytes, a string field that is not UTF-8) is
+//!   INVALID_ARGUMENT, as the protocol's error model says, instead of the INTERNAL that
+//!   tonic-prost gives it: the sender sent something that is not the message, which is the
+//!   caller's error, not the receiver's;
+//! - a message is decoded from its bytes as one slice (docs/results/benchmarks.md, "ids and
+//!   their table, and the decoder").
 
 use std::marker::PhantomData;
 
+use prost::bytes::Buf;
 use prost::Message;
 use tonic::codec::{BufferSettings, Codec, DecodeBuf, Decoder};
 use tonic::{Code, Status};
@@ -58,8 +62,14 @@ impl<U: Message + Default> Decoder for ExplorerDecoder<U> {
     type Item = U;
     type Error = Status;
 
+    /// Decodes from the message's bytes as one slice (taken from tonic's buffer without a
+    /// copy): prost reads a packed field element by element, and through tonic's buffer
+    /// type each read was a call of its own.
     fn decode(&mut self, buf: &mut DecodeBuf<'_>) -> Result<Option<U>, Status> {
-        self.0.decode(buf).map_err(undecodable)
+        let bytes = buf.copy_to_bytes(buf.remaining());
+        U::decode(&bytes[..])
+            .map(Some)
+            .map_err(|e| undecodable(Status::internal(e.to_string())))
     }
 
     fn buffer_settings(&self) -> BufferSettings {

@@ -8,6 +8,7 @@
 //! [`ServedEpisode::batch_item`]), and each tells the trail of the change (a step or a reset).
 
 use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, RwLock};
@@ -210,15 +211,48 @@ impl<F: Fn() -> String> IdField for F {
     }
 }
 
+/// The table's hasher of episode numbers. The numbers come from the server's own counter, so
+/// no client picks a key and SipHash's guard against chosen keys buys nothing; one multiply
+/// by an odd constant (Fibonacci hashing) keeps consecutive numbers in distinct buckets and
+/// spreads the high bits that the map's control bytes use. A StepBatch looks up every item's
+/// episode (docs/results/benchmarks.md, "ids and their table, and the decoder").
+#[derive(Debug, Default, Clone, Copy)]
+struct NumberHasher(u64);
+
+impl Hasher for NumberHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.write_u64(self.0.rotate_left(8) ^ u64::from(b));
+        }
+    }
+
+    fn write_u64(&mut self, n: u64) {
+        self.0 = n.wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    }
+}
+
+/// The prefix of the ids of server instance `instance`.
+fn id_prefix(instance: u32) -> String {
+    format!("ep-{instance:08x}-")
+}
+
+/// The held episodes by number.
+type Numbers = HashMap<u64, Arc<TableEntry>, BuildHasherDefault<NumberHasher>>;
+
 /// The episodes a server holds.
 #[derive(Debug)]
 pub struct EpisodeTable {
-    episodes: RwLock<HashMap<u64, Arc<TableEntry>>>,
+    episodes: RwLock<Numbers>,
     next: AtomicU64,
     cap: usize,
     start: Instant,
-    /// Distinguishes the ids of this server from those of an earlier run.
-    instance: u32,
+    /// "ep-<instance>-", with the instance (8 lower-case hex digits) distinguishing the ids
+    /// of this server from those of an earlier run: what every id of this server starts with.
+    id_prefix: String,
     /// The counters of ended episodes each inserted episode gets.
     ends: EpisodeEnds,
 }
@@ -232,11 +266,11 @@ impl EpisodeTable {
             .map_or(0, |d| d.as_nanos() as u64);
         let instance = splitmix64(wall ^ u64::from(std::process::id())) as u32;
         EpisodeTable {
-            episodes: RwLock::new(HashMap::new()),
+            episodes: RwLock::new(Numbers::default()),
             next: AtomicU64::new(1),
             cap,
             start,
-            instance,
+            id_prefix: id_prefix(instance),
             ends: EpisodeEnds::default(),
         }
     }
@@ -262,11 +296,11 @@ impl EpisodeTable {
         self.len() == 0
     }
 
-    fn read(&self) -> std::sync::RwLockReadGuard<'_, HashMap<u64, Arc<TableEntry>>> {
+    fn read(&self) -> std::sync::RwLockReadGuard<'_, Numbers> {
         self.episodes.read().unwrap_or_else(|p| p.into_inner())
     }
 
-    fn write(&self) -> std::sync::RwLockWriteGuard<'_, HashMap<u64, Arc<TableEntry>>> {
+    fn write(&self) -> std::sync::RwLockWriteGuard<'_, Numbers> {
         self.episodes.write().unwrap_or_else(|p| p.into_inner())
     }
 
@@ -276,22 +310,18 @@ impl EpisodeTable {
 
     /// The text id of episode number `n`.
     pub fn format_id(&self, n: u64) -> String {
-        format!("ep-{:08x}-{n}", self.instance)
+        format!("{}{n}", self.id_prefix)
     }
 
     /// The number in an id of this server, if it is one. Ids are opaque and matched exactly:
     /// only the form [`EpisodeTable::format_id`] writes is accepted (no sign, no leading
     /// zero, no upper-case hex), so no two strings name the same episode.
     fn parse_id(&self, id: &str) -> Option<u64> {
-        let (instance, n) = id.strip_prefix("ep-")?.split_once('-')?;
-        let canonical = instance.len() == 8
-            && instance
-                .bytes()
-                .all(|b| matches!(b, b'0'..=b'9' | b'a'..=b'f'))
-            && !n.is_empty()
-            && !n.starts_with('0')
-            && n.bytes().all(|b| b.is_ascii_digit());
-        if !canonical || u32::from_str_radix(instance, 16).ok()? != self.instance {
+        // The prefix is this instance's, spelled as `format_id` spells it.
+        let n = id.strip_prefix(self.id_prefix.as_str())?;
+        let canonical =
+            !n.is_empty() && !n.starts_with('0') && n.bytes().all(|b| b.is_ascii_digit());
+        if !canonical {
             return None;
         }
         n.parse().ok()
@@ -319,7 +349,7 @@ impl EpisodeTable {
     /// the id's request path.
     fn lookup(
         &self,
-        table: &HashMap<u64, Arc<TableEntry>>,
+        table: &Numbers,
         id: &str,
         field: impl IdField,
         now: u64,
@@ -484,7 +514,7 @@ mod tests {
     fn foreign_malformed_and_aliased_ids_are_not_found() {
         let mut r = EpisodeTable::new(4);
         // An instance with hex letters, so that the upper-case alias differs from the id.
-        r.instance = 0x00ab_cdef;
+        r.id_prefix = id_prefix(0x00ab_cdef);
         let a = r.insert(episode()).unwrap();
         let (head, n) = a.rsplit_once('-').unwrap();
         let foreign = a.replacen("ep-", "ep-0", 1);
