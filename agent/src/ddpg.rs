@@ -40,38 +40,43 @@ pub enum Net {
     CriticTarget = 3,
 }
 
-/// A network's parameters in Rust memory (in its [`Layout`]'s order), and its var store with
-/// the flat buffer that holds the var store's variables (in the optimizer's order, torch's
-/// layout).
+/// A network's parameters in Rust memory (in its [`Layout`]'s order, `layout` below), and its
+/// var store with the flat buffer that holds the var store's variables (in the optimizer's
+/// order, torch's layout).
 #[derive(Debug)]
 struct Stored {
     params: Vec<f32>,
-    layout: Layout,
     vs: nn::VarStore,
     flat: Tensor,
 }
 
 impl Stored {
     /// Writes the parameters into the var store.
-    fn mirror(&self) {
-        let t = Tensor::from_slice(&self.torch_order());
+    fn mirror(&self, layout: &Layout) {
+        let t = Tensor::from_slice(&self.torch_order(layout));
         tch::no_grad(|| self.flat.shallow_clone().copy_(&t));
     }
 
     /// Reads the parameters back from the var store.
-    fn pull(&mut self) {
+    fn pull(&mut self, layout: &Layout) {
         let n = self.params.len();
         let mut torch = vec![0.0; n];
         self.flat.copy_data(&mut torch, n);
-        self.layout.from_torch(&torch, &mut self.params);
+        layout.from_torch(&torch, &mut self.params);
     }
 
     /// The parameters in the var store's order.
-    fn torch_order(&self) -> Vec<f32> {
+    fn torch_order(&self, layout: &Layout) -> Vec<f32> {
         let mut torch = vec![0.0; self.params.len()];
-        self.layout.to_torch(&self.params, &mut torch);
+        layout.to_torch(&self.params, &mut torch);
         torch
     }
+}
+
+/// The layout of each of the four networks, in [`Net`]'s order: each target is laid out as
+/// its source.
+fn layouts<'a>(actor: &'a Layout, critic: &'a Layout) -> [&'a Layout; 4] {
+    [actor, critic, actor, critic]
 }
 
 /// The per-update working memory, kept between updates to spare the allocations.
@@ -165,11 +170,10 @@ impl Ddpg {
         let stored = |vs: nn::VarStore, flat: Tensor, layout: &Layout| {
             let mut s = Stored {
                 params: vec![0.0; flat.numel()],
-                layout: layout.clone(),
                 vs,
                 flat,
             };
-            s.pull();
+            s.pull(layout);
             s
         };
         // Each target in one buffer too, in the same name order as its source's.
@@ -214,7 +218,10 @@ impl Ddpg {
     /// `net`'s var store, holding its parameters as they are (for a checkpoint).
     pub fn var_store(&self, net: Net) -> &nn::VarStore {
         if !self.mirrored.get() {
-            self.nets.iter().for_each(Stored::mirror);
+            let layouts = layouts(&self.actor_layout, &self.critic_layout);
+            for (s, layout) in self.nets.iter().zip(layouts) {
+                s.mirror(layout);
+            }
             self.mirrored.set(true);
         }
         &self.stored(net).vs
@@ -225,10 +232,11 @@ impl Ddpg {
     pub fn load_var_store(&mut self, net: Net, path: &Path) -> Result<()> {
         // The file is now both the var store and the Rust copy; the others' mirror stays as
         // it was, current or due.
+        let layout = layouts(&self.actor_layout, &self.critic_layout)[net as usize];
         let s = &mut self.nets[net as usize];
         s.vs.load(path)
             .with_context(|| format!("load {}", path.display()))?;
-        s.pull();
+        s.pull(layout);
         Ok(())
     }
 
@@ -634,7 +642,8 @@ mod tests {
                     .map(|(_, p)| p.reshape([-1]))
                     .collect();
                 let held = Vec::<f32>::try_from(Tensor::cat(&parts, 0)).unwrap();
-                assert_eq!(held, d.nets[i].torch_order(), "{net:?}");
+                let layout = layouts(&d.actor_layout, &d.critic_layout)[i];
+                assert_eq!(held, d.nets[i].torch_order(layout), "{net:?}");
             }
         };
         check(&ddpg);

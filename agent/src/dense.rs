@@ -190,8 +190,8 @@ pub enum Base<'a> {
 /// ∂L/∂W₁ᵀ = xᵀ (∂L/∂z). The action columns of W₁ are rows of W₁ᵀ, read in place.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Layout {
-    /// The var-store path of the net's parameters, as in "actor".
-    prefix: String,
+    /// W₁'s name among the optimizer's parameters, as in "actor.fc1.weight".
+    w1_name: String,
     /// Input width n.
     pub input: usize,
     /// Hidden width.
@@ -227,7 +227,7 @@ impl Layout {
             bail!("`{prefix}` is not a 2FC net: shapes {w1s:?} and {w2s:?}");
         }
         Ok(Layout {
-            prefix: prefix.to_owned(),
+            w1_name: format!("{prefix}.fc1.weight"),
             input,
             hidden,
             output,
@@ -259,17 +259,16 @@ impl Layout {
 
     /// This buffer's parameters `ours` in torch's order (W₁ hidden × input), into `torch`.
     pub fn to_torch(&self, ours: &[f32], torch: &mut [f32]) {
-        self.reorder(ours, torch, false);
+        self.reorder(ours, torch, (self.input, self.hidden));
     }
 
     /// Torch's order of the parameters (W₁ hidden × input), `torch`, into this buffer's.
     pub fn from_torch(&self, torch: &[f32], ours: &mut [f32]) {
-        self.reorder(torch, ours, true);
+        self.reorder(torch, ours, (self.hidden, self.input));
     }
 
-    /// Copies `from` into `to`, W₁'s part transposed: from W₁ᵀ to W₁, or back with
-    /// `into_ours`.
-    fn reorder(&self, from: &[f32], to: &mut [f32], into_ours: bool) {
+    /// Copies `from` into `to` with W₁'s part, `rows` × `cols` in `from`, transposed.
+    fn reorder(&self, from: &[f32], to: &mut [f32], (rows, cols): (usize, usize)) {
         assert!(
             from.len() == self.len() && to.len() == self.len(),
             "a buffer of {} parameters for a net of {}",
@@ -277,15 +276,10 @@ impl Layout {
             self.len()
         );
         to.copy_from_slice(from);
-        let (h, n, w1) = (self.hidden, self.input, self.w1.start);
-        for i in 0..h {
-            for j in 0..n {
-                let (torch, ours) = (w1 + i * n + j, w1 + j * h + i);
-                if into_ours {
-                    to[ours] = from[torch];
-                } else {
-                    to[torch] = from[ours];
-                }
+        let (from, to) = (&from[self.w1.clone()], &mut to[self.w1.clone()]);
+        for (i, row) in from.chunks_exact(cols).enumerate() {
+            for (j, &v) in row.iter().enumerate() {
+                to[j * rows + i] = v;
             }
         }
     }
@@ -293,9 +287,7 @@ impl Layout {
     /// Whether `name` (an optimizer's parameter name) is this net's W₁, the one parameter
     /// whose order in the buffer is not torch's.
     pub fn is_w1(&self, name: &str) -> bool {
-        name.strip_prefix(self.prefix.as_str())
-            .and_then(|rest| rest.strip_prefix('.'))
-            == Some("fc1.weight")
+        name == self.w1_name
     }
 
     /// A tensor of W₁'s shape (hidden × input) whose elements are in this buffer's order (as

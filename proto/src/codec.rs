@@ -12,7 +12,7 @@ use prost::bytes::Buf;
 use prost::Message;
 use tonic::codec::{BufferSettings, Codec, DecodeBuf, Decoder};
 use tonic::{Code, Status};
-use tonic_prost::{ProstCodec, ProstDecoder, ProstEncoder};
+use tonic_prost::{ProstCodec, ProstEncoder};
 
 /// The codec (`tonic_prost_build::Builder::codec_path`).
 #[derive(Debug, Clone, Copy)]
@@ -39,21 +39,20 @@ where
     }
 
     fn decoder(&mut self) -> Self::Decoder {
-        ExplorerDecoder(ProstDecoder::new(BufferSettings::default()))
+        ExplorerDecoder(PhantomData)
     }
 }
 
-/// prost's decoder with the decode error as INVALID_ARGUMENT.
+/// prost's decoding with the decode error as INVALID_ARGUMENT.
 #[derive(Debug)]
-pub struct ExplorerDecoder<U>(ProstDecoder<U>);
+pub struct ExplorerDecoder<U>(PhantomData<U>);
 
 /// The status of a message that does not decode.
-pub fn undecodable(status: Status) -> Status {
+pub fn undecodable(error: &prost::DecodeError) -> Status {
     Status::new(
         Code::InvalidArgument,
         format!(
-            "the message does not decode as its explorer.v1 type ({}): allowed only a valid encoding of the request message",
-            status.message()
+            "the message does not decode as its explorer.v1 type ({error}): allowed only a valid encoding of the request message"
         ),
     )
 }
@@ -67,12 +66,10 @@ impl<U: Message + Default> Decoder for ExplorerDecoder<U> {
     /// type each read was a call of its own.
     fn decode(&mut self, buf: &mut DecodeBuf<'_>) -> Result<Option<U>, Status> {
         let bytes = buf.copy_to_bytes(buf.remaining());
-        U::decode(&bytes[..])
-            .map(Some)
-            .map_err(|e| undecodable(Status::internal(e.to_string())))
+        U::decode(&bytes[..]).map(Some).map_err(|e| undecodable(&e))
     }
 
     fn buffer_settings(&self) -> BufferSettings {
-        self.0.buffer_settings()
+        BufferSettings::default()
     }
 }
